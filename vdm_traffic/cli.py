@@ -1,0 +1,168 @@
+"""`vdm-traffic` command line. Bad input: one line on stderr, exit code 2, nothing written."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from vdm_traffic._toml import tomllib
+from pathlib import Path
+from typing import Any, Sequence
+
+from vdm_traffic import __version__
+from vdm_traffic.errors import InputError
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage first by default)
+        raise InputError(message)
+
+
+def _overrides(pairs: Sequence[str]) -> dict[str, Any]:
+    """--set key=value pairs; values parsed as TOML (numbers, lists, strings)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--set expects key=value, got {pair!r}")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = raw
+    return out
+
+
+def _vehicle(args: argparse.Namespace):
+    from vdm_traffic.vehicle.params import resolve_vehicle, with_overrides
+
+    params = resolve_vehicle(args.preset, args.params)
+    return with_overrides(params, _overrides(args.set), source="--set")
+
+
+def _add_vehicle_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--preset", metavar="NAME", help="a shipped vehicle preset (see `vdm-traffic presets`)")
+    g.add_argument("--params", metavar="FILE.toml", help="a vehicle parameter file")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="override one parameter, e.g. --set mass=1700 (repeatable)")
+
+
+def _cmd_presets(args: argparse.Namespace) -> int:
+    from vdm_traffic.vehicle.params import load_preset, preset_names
+
+    if args.action is None:
+        for name in preset_names():
+            p = load_preset(name)
+            print(f"{name:<20} {p.mass:6.0f} kg  {len(p.gear_ratios)} gear(s)  max {p.max_rpm:.0f} rpm  "
+                  f"tires {p.tire_model}")
+        return 0
+    if args.name is None:
+        raise InputError("presets show needs a preset NAME")
+    data = load_preset(args.name).resolved()
+    if args.format == "json":
+        print(json.dumps(data, indent=2))
+    else:
+        for key, value in data.items():
+            print(f"{key} = {json.dumps(value) if not isinstance(value, dict) else _inline_table(value)}")
+    return 0
+
+
+def _inline_table(d: dict[str, Any]) -> str:
+    return "{ " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in d.items()) + " }"
+
+
+def _print_summary(name: str, summary: dict[str, Any]) -> None:
+    print(f"{name}:")
+    for key, value in summary.items():
+        if isinstance(value, float):
+            print(f"  {key}: {value:.6g}")
+        elif isinstance(value, list) and value and isinstance(value[0], dict):
+            print(f"  {key}:")
+            for item in value:
+                print("    " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in item.items()))
+        else:
+            print(f"  {key}: {value}")
+
+
+def _cmd_maneuver(args: argparse.Namespace) -> int:
+    from vdm_traffic import maneuvers
+    from vdm_traffic.recording import write_table
+    from vdm_traffic.vehicle.state import Road, compile_params
+
+    out = Path(args.out)
+    if out.suffix not in (".csv", ".parquet"):
+        raise InputError(f"--out {out}: name must end in .csv or .parquet")
+    if args.mu is not None and not args.mu > 0:
+        raise InputError(f"--mu must be > 0, got {args.mu}")
+    mp = compile_params(_vehicle(args))
+    road = Road(grade=math.atan(args.grade / 100.0), bank=math.radians(args.bank), mu=args.mu or 0.0)
+    need = {"step-steer": ("speed", "steer"), "sine-steer": ("speed", "steer", "frequency"),
+            "steady-circle": ("radius",), "brake": ("speed",), "coastdown": ("speed",), "accel": ()}[args.name]
+    for field in need:
+        if getattr(args, field) is None:
+            raise InputError(f"maneuver {args.name} needs --{field}")
+    common = {"dt": args.dt, "road": road}
+    if args.name == "step-steer":
+        res = maneuvers.step_steer(mp, args.speed, args.steer, duration=args.duration or 6.0, **common)
+    elif args.name == "sine-steer":
+        res = maneuvers.sine_steer(mp, args.speed, args.steer, args.frequency, **common)
+    elif args.name == "steady-circle":
+        res = maneuvers.steady_circle(mp, args.radius, **common)
+    elif args.name == "accel":
+        res = maneuvers.accel(mp, duration=args.duration or 60.0, **common)
+    elif args.name == "brake":
+        res = maneuvers.brake(mp, args.speed, **common)
+    else:
+        res = maneuvers.coastdown(mp, args.speed, to_speed=args.to, **common)
+    write_table(res.table, out)
+    _print_summary(res.name, res.summary)
+    print(f"wrote {len(res.table['t'])} rows to {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="vdm-traffic", description="Dynamic-bicycle-model ego vehicles in SUMO traffic.")
+    parser.add_argument("--version", action="version", version=f"vdm-traffic {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("presets", help="list the shipped vehicle presets, or show one")
+    p.add_argument("action", nargs="?", choices=["show"])
+    p.add_argument("name", nargs="?")
+    p.add_argument("--format", choices=["json", "toml"], default="json")
+    p.set_defaults(func=_cmd_presets)
+
+    p = sub.add_parser("maneuver", help="run a standard manoeuvre (no SUMO) and write its table")
+    p.add_argument("name", choices=["step-steer", "steady-circle", "sine-steer", "accel", "brake", "coastdown"])
+    _add_vehicle_args(p)
+    p.add_argument("--speed", type=float, help="m/s (step-steer, sine-steer, brake, coastdown)")
+    p.add_argument("--steer", type=float, help="normalised steer in [-1, 1] (road wheel = max_steer_angle * steer)")
+    p.add_argument("--frequency", type=float, help="Hz (sine-steer)")
+    p.add_argument("--radius", type=float, help="m (steady-circle)")
+    p.add_argument("--to", type=float, default=0.0, help="m/s, coast-down end speed (default: stop)")
+    p.add_argument("--duration", type=float, help="s (step-steer default 6, accel default 60)")
+    p.add_argument("--dt", type=float, default=0.01, help="output/driver step, s (default 0.01)")
+    p.add_argument("--grade", type=float, default=0.0, help="road grade, percent, + uphill")
+    p.add_argument("--bank", type=float, default=0.0, help="road bank, degrees, + pushes the car left")
+    p.add_argument("--mu", type=float, help="tire-road friction (default: the vehicle's)")
+    p.add_argument("--out", required=True, help="output table, .csv or .parquet")
+    p.set_defaults(func=_cmd_maneuver)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except InputError as err:
+        print(f"vdm-traffic: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("vdm-traffic: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

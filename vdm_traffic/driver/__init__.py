@@ -1,0 +1,1 @@
+"""Driver model: longitudinal speed tracking, lateral path tracking, actuator limits."""

@@ -1,0 +1,69 @@
+"""Longitudinal control: inverse-vehicle-model feedforward plus PI feedback on speed.
+
+The force the wanted acceleration needs is computed from the same force terms as the
+model (mass, aero, rolling, grade; design note section 2) and mapped to throttle through
+the full-load wheel force of the current gear, or to brake through the brake force.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.dynamics import max_drive_force
+from vdm_traffic.vehicle.state import GRAVITY, ModelParams, Road
+import math
+
+
+class LongitudinalGains(BaseModel):
+    """Speed-tracking gains (the defaults track SUMO's wanted speed well for passenger cars)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    kp: float = Field(1.5, ge=0, description="proportional gain on speed error, 1/s")
+    ki: float = Field(0.3, ge=0, description="integral gain, 1/s^2")
+    integral_limit: float = Field(2.0, gt=0, description="anti-windup bound on the integral term, m/s^2")
+    hold_speed: float = Field(0.1, gt=0, description="below this with a ~zero target the brake holds the car, m/s")
+    hold_brake: float = Field(0.4, ge=0, le=1, description="brake used to hold the car at standstill")
+
+
+class LongitudinalCommand(NamedTuple):
+    throttle: float
+    brake: float
+    integral: float  # controller state: integral of the speed error, m/s * s, carried to the next call
+
+
+def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float:
+    """Wheel force [N] giving `accel` at speed v: m a + F_aero + F_roll + F_grade (inverse model)."""
+    weight = mp.mass * GRAVITY
+    return mp.mass * accel + mp.aero * v * v + mp.rolling * weight * math.cos(road.grade) + weight * math.sin(road.grade)
+
+
+def longitudinal_command(
+    v: float,
+    v_target: float,
+    accel_target: float,
+    gear: int,
+    integral: float,
+    dt: float,
+    mp: ModelParams,
+    road: Road,
+    gains: LongitudinalGains,
+) -> LongitudinalCommand:
+    """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2]."""
+    if v_target <= gains.hold_speed and v <= gains.hold_speed:
+        return LongitudinalCommand(0.0, gains.hold_brake, 0.0)  # stand still: hold, no creep
+    error = v_target - v
+    ki_term = gains.ki * integral
+    accel = accel_target + gains.kp * error + ki_term
+    force = required_force(v, accel, mp, road)
+    if force >= 0.0:
+        drive_max = max_drive_force(v, gear, mp, FloatOps)
+        throttle, brake = (force / drive_max if drive_max > 0.0 else 1.0), 0.0
+    else:
+        throttle, brake = 0.0, -force / mp.brake_force
+    saturated = throttle > 1.0 or brake > 1.0
+    if not saturated and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
+        integral += error * dt  # anti-windup: integrate only while the actuators can respond
+    return LongitudinalCommand(min(throttle, 1.0), min(brake, 1.0), integral)

@@ -1,0 +1,162 @@
+"""Pure right-hand side of the dynamic bicycle model (design note, corrected).
+
+Lateral: Rajamani, *Vehicle Dynamics and Control*, 2nd ed., ch. 2, linear tires, two tires
+per axle lumped into axle stiffnesses C_f = 2 C_af, C_r = 2 C_ar:
+    theta_f = (v_y + l_f r)/v_x,  theta_r = (v_y - l_r r)/v_x                 (2.27, 2.28)
+    F_yf = C_f (delta - theta_f),  F_yr = -C_r theta_r                          (2.23, 2.24)
+    m (v_y' + r v_x) = F_yf + F_yr + m g sin(phi)                               (2.21 + bank)
+    I_z r' = l_f F_yf - l_r F_yr                                                (2.22)
+Longitudinal: Jazar, *Vehicle Dynamics*, with the design note's eq. 17 corrected:
+    m (v_x' - r v_y) = F_drive - F_brake - F_aero - F_roll - F_grade
+    F_drive = u_t eta G / r_w T_e(omega_e),  omega_e = max(G v_x / r_w, omega_idle)
+    F_brake = u_b T_b / r_w,  F_aero = 0.5 rho A C_d v_x^2,
+    F_roll = f_r m g cos(alpha)  (f_r, not mu),  F_grade = m g sin(alpha)
+Drive and brake forces are capped at mu m g cos(alpha); brake and rolling resistance only
+oppose motion (at rest they hold the car: no roll-back, no creep).
+
+Low speed: the slip angles divide by v_x, so the lateral derivatives are blended with a
+kinematic bicycle (r = v_x tan(delta)/L, v_y = l_r r, reached through a first-order
+relaxation) with CommonRoad's weight w = 0.5 (tanh((v_x - v_b)/w_b) + 1).
+
+The physics is split into `step_constants` (what is fixed over an outer step: controls,
+road, parameters) and `make_rates` (per substep), so the integrator can run fast; both work
+on floats or arrays with a leading vehicle axis (see `backend.py`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+
+from vdm_traffic.vehicle.backend import ArrayOps, FloatOps, ops_for
+from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState
+
+V_REST = 1e-6  # m/s: at or below this the vehicle is at rest (resistances can only hold it)
+V_SLIP_MIN = 0.1  # m/s: floor of the slip-angle denominator (the blend weight is ~0 there)
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+
+Ops = type[FloatOps] | type[ArrayOps]
+
+
+class StateDerivative(NamedTuple):
+    x: Any
+    y: Any
+    yaw: Any
+    vx: Any
+    vy: Any
+    yaw_rate: Any
+
+
+def full_load_torque(omega: Any, mp: ModelParams, xp: Ops) -> Any:
+    """T_e(omega) [N m] at full throttle; the table holds T(idle) below idle (clutch slip) and the fuel cut."""
+    return xp.interp(omega, mp.torque_omega, mp.torque_table, mp.torque_slope)
+
+
+def max_drive_force(vx: Any, gear: Any, mp: ModelParams, xp: Ops) -> Any:
+    """Wheel force at full throttle [N], before the friction limit: eta G / r_w T_e(G v_x / r_w)."""
+    ratio = xp.take(mp.ratios, gear)
+    return mp.efficiency * ratio / mp.wheel_radius * full_load_torque(ratio * vx / mp.wheel_radius, mp, xp)
+
+
+def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic: bool) -> tuple:
+    """What `make_rates` needs that is fixed while controls and road are held (one outer step)."""
+    delta = mp.max_steer * c.steer
+    mu = xp.where(road.mu > 0.0, road.mu, mp.mu)
+    weight = mp.mass * GRAVITY
+    normal = weight * xp.cos(road.grade)
+    grip = mu * normal
+    f_brake = xp.minimum(c.brake * mp.brake_force, grip)
+    f_roll = mp.rolling * normal
+    f_grade = weight * xp.sin(road.grade)
+    saturating = mp.saturating > 0.0 if xp is FloatOps else bool(np.any(np.asarray(mp.saturating) > 0.0))
+    return (
+        c.throttle * mp.efficiency / mp.wheel_radius, grip, f_brake + f_roll + f_grade, mp.c_front * delta,
+        GRAVITY * xp.sin(road.bank), xp.tan(delta) / mp.wheelbase, kinematic, saturating,
+        grip * mp.lr / mp.wheelbase, grip * mp.lf / mp.wheelbase,
+        f_brake, f_roll, f_grade,  # for the force breakdown
+    )
+
+
+def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, Any], tuple]:
+    """The per-substep right-hand side for parameters mp and the constants k of one outer step.
+
+    Returns f(vx, vy, r, gear) -> (vx', vy', r', J11, J12, J21, J22, next_gear,
+    F_drive, F_aero, F_yf, F_yr, omega_wheel), J = d(vy', r')/d(vy, r) for the linear tires.
+    A closure, so the substep loop pays no per-call unpacking of the constants.
+    """
+    (ratios, inv_rw, tq_w, tq_t, tq_s, aero, v_blend, inv_blend, cf, cr, lf, lr, inv_m, inv_iz, inv_tau,
+     cfr_m, cross_m, cross_iz, rot_iz, w_up, w_down, top_gear, sat_mask) = mp.kernel
+    (thr, grip, resist, cf_delta, bank_acc, rkin_per_v, kinematic, saturating, grip_f, grip_r, _, _, _) = k
+    take, maximum, minimum, interp, tanh = xp.take, xp.maximum, xp.minimum, xp.interp, xp.tanh
+
+    def rates(vx: Any, vy: Any, r: Any, gear: Any) -> tuple:
+        ratio = take(ratios, gear)
+        omega = ratio * vx * inv_rw  # engine speed if the clutch is closed; below idle the table gives T(idle)
+        f_drive = minimum(thr * ratio * interp(omega, tq_w, tq_t, tq_s), grip)
+        f_aero = aero * vx * vx
+        f_x = maximum(f_drive - f_aero - resist, (vx > V_REST) * -1e30)  # at rest resistances only hold
+
+        w = 0.0 if kinematic else 0.5 * (tanh((vx - v_blend) * inv_blend) + 1.0)
+        inv_vs = 1.0 / maximum(vx, V_SLIP_MIN)
+        f_yf = cf_delta - cf * (vy + lf * r) * inv_vs  # C_f (delta - theta_f)
+        f_yr = -cr * (vy - lr * r) * inv_vs  # -C_r theta_r
+        if saturating:  # |F_y| <= mu F_z sqrt(1 - (F_x / mu m g)^2) per axle
+            usage = minimum(xp.abs(f_x) / grip, 1.0)
+            share = xp.sqrt(1.0 - usage * usage)
+            cap_f = sat_mask * grip_f * share + (1.0 - sat_mask) * 1e30
+            cap_r = sat_mask * grip_r * share + (1.0 - sat_mask) * 1e30
+            f_yf = minimum(maximum(f_yf, -cap_f), cap_f)
+            f_yr = minimum(maximum(f_yr, -cap_r), cap_r)
+
+        r_kin = vx * rkin_per_v
+        relax = (1.0 - w) * inv_tau
+        dvy = w * ((f_yf + f_yr) * inv_m - r * vx + bank_acc) + relax * (lr * r_kin - vy)
+        dr = w * (lf * f_yf - lr * f_yr) * inv_iz + relax * (r_kin - r)
+        dvx = f_x * inv_m + w * r * vy  # the r v_y term fades out with the dynamic model
+        kw = w * inv_vs
+        next_gear = gear + ((omega > w_up) & (gear < top_gear)) - ((omega < w_down) & (gear > 0))
+        return (dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
+                next_gear, f_drive, f_aero, f_yf, f_yr, omega)
+
+    return rates
+
+
+def forces_of(out: tuple, k: tuple, mp: ModelParams, yaw_rate: Any, vx: Any, vy: Any, xp: Ops) -> Forces:
+    """The force breakdown of one `rates` evaluation `out` at (yaw_rate, vx, vy)."""
+    rpm = xp.maximum(out[12], mp.omega_idle) * RAD_S_TO_RPM  # the engine never runs below idle
+    return Forces(out[8], k[-3], out[9], k[-2], k[-1], out[10], out[11], rpm,
+                  out[0] - yaw_rate * vy, out[1] + yaw_rate * vx)
+
+
+def _derivatives(s: VehicleState, c: Controls, mp: ModelParams, road: Road, kinematic: bool):
+    xp = ops_for(s.vx)
+    k = step_constants(c, mp, road, xp, kinematic)
+    out = make_rates(mp, k, xp)(s.vx, s.vy, s.yaw_rate, s.gear)
+    cy, sy = xp.cos(s.yaw), xp.sin(s.yaw)
+    dx, dy = s.vx * cy - s.vy * sy, s.vx * sy + s.vy * cy
+    return StateDerivative(dx, dy, s.yaw_rate, out[0], out[1], out[2]), forces_of(out, k, mp, s.yaw_rate, s.vx, s.vy, xp)
+
+
+def derivatives(
+    state: VehicleState, controls: Controls, params: ModelParams, road: Road = Road()
+) -> tuple[StateDerivative, Forces]:
+    """Time derivative of the dynamic bicycle state (blended to kinematic below blend_speed)."""
+    return _derivatives(state, controls, params, road, kinematic=False)
+
+
+def kinematic_derivatives(
+    state: VehicleState, controls: Controls, params: ModelParams, road: Road = Road()
+) -> tuple[StateDerivative, Forces]:
+    """Same interface, kinematic bicycle: v_y, r relax to l_r v_x tan(delta)/L, v_x tan(delta)/L."""
+    return _derivatives(state, controls, params, road, kinematic=True)
+
+
+def lateral_jacobian(
+    state: VehicleState, controls: Controls, params: ModelParams, road: Road = Road()
+) -> tuple[Any, Any, Any, Any]:
+    """Analytic d(v_y', r')/d(v_y, r) used by the implicit integrator (linear tires)."""
+    xp = ops_for(state.vx)
+    out = make_rates(params, step_constants(controls, params, road, xp, False), xp)(state.vx, state.vy, state.yaw_rate, state.gear)
+    return out[3], out[4], out[5], out[6]

@@ -1,0 +1,211 @@
+"""Vehicle parameters: the public TOML format, its validation, presets and overrides.
+
+All quantities SI unless the field says otherwise (engine speeds are in rpm in the file
+because that is how torque curves are published; the model converts to rad/s).
+"""
+
+from __future__ import annotations
+
+import math
+from vdm_traffic._toml import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from vdm_traffic.errors import InputError, describe_validation_error
+
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class TorqueCurve(_Frozen):
+    """Engine torque at full load: a table of points or a quadratic in engine speed.
+
+    Table: ``rpm`` strictly increasing, ``torque`` in N m, linear in between, held
+    constant outside. Quadratic: ``poly = [T0, T1, T2]`` with
+    T_e(omega) = T0 + T1 omega + T2 omega^2, omega in rad/s (the design note's form).
+    """
+
+    rpm: list[float] | None = Field(None, description="engine speed points, rpm")
+    torque: list[float] | None = Field(None, description="full-load torque at those points, N m")
+    poly: list[float] | None = Field(None, description="[T0, T1, T2]: N m, N m s/rad, N m s^2/rad^2")
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "TorqueCurve":
+        if self.poly is not None:
+            if self.rpm is not None or self.torque is not None:
+                raise ValueError("give either rpm/torque or poly, not both")
+            if not 1 <= len(self.poly) <= 3:
+                raise ValueError("poly needs 1 to 3 coefficients [T0, T1, T2]")
+            return self
+        if self.rpm is None or self.torque is None:
+            raise ValueError("needs rpm and torque lists (or poly)")
+        if len(self.rpm) < 2:
+            raise ValueError("needs at least 2 points")
+        if len(self.rpm) != len(self.torque):
+            raise ValueError(f"rpm has {len(self.rpm)} points but torque has {len(self.torque)}")
+        if any(b <= a for a, b in zip(self.rpm, self.rpm[1:])):
+            raise ValueError("rpm must be strictly increasing")
+        if any(t < 0 for t in self.torque) or any(r < 0 for r in self.rpm):
+            raise ValueError("rpm and torque must be >= 0")
+        return self
+
+    def at_rad_s(self, omega: float) -> float:
+        """Full-load torque [N m] at engine speed omega [rad/s] (reference evaluation)."""
+        if self.poly is not None:
+            c = list(self.poly) + [0.0] * (3 - len(self.poly))
+            return c[0] + c[1] * omega + c[2] * omega * omega
+        ws = [r * RPM_TO_RAD_S for r in self.rpm]  # type: ignore[union-attr]
+        ts = self.torque  # type: ignore[assignment]
+        if omega <= ws[0]:
+            return ts[0]
+        for (w0, t0), (w1, t1) in zip(zip(ws, ts), zip(ws[1:], ts[1:])):
+            if omega <= w1:
+                return t0 + (t1 - t0) * (omega - w0) / (w1 - w0)
+        return ts[-1]
+
+
+class VehicleParams(_Frozen):
+    """One vehicle. Field names are the public TOML format (see docs/vehicle-model.md)."""
+
+    name: str = Field(description="preset or vehicle name")
+    mass: float = Field(gt=0, description="kg")
+    inertia_z: float = Field(gt=0, description="yaw moment of inertia, kg m^2")
+    lf: float = Field(gt=0, description="CoG to front axle, m")
+    lr: float = Field(gt=0, description="CoG to rear axle, m")
+    length: float = Field(gt=0, description="overall length L_x, m")
+    width: float = Field(gt=0, description="overall width L_y, m")
+    height: float = Field(gt=0, description="overall height L_z, m")
+    front_overhang: float = Field(ge=0, description="front axle to front bumper, m")
+    wheel_radius: float = Field(gt=0, description="dynamic rolling radius r_w, m")
+    max_steer_angle: float = Field(gt=0, le=1.2, description="road-wheel angle at steer = 1 (C_delta), rad")
+    brake_torque: float = Field(gt=0, description="total brake torque at full brake, N m")
+    drag_coefficient: float = Field(ge=0, description="C_d, dimensionless")
+    frontal_area: float | None = Field(None, gt=0, description="m^2; default 0.8 * width * height")
+    cornering_stiffness_front: float = Field(gt=0, description="C_af, per tire, N/rad")
+    cornering_stiffness_rear: float = Field(gt=0, description="C_ar, per tire, N/rad")
+    friction_coefficient: float = Field(gt=0, le=2.0, description="tire-road friction mu")
+    rolling_resistance: float = Field(ge=0, le=0.1, description="rolling-resistance coefficient f_r")
+    drivetrain_efficiency: float = Field(gt=0, le=1.0, description="eta, engine to wheels")
+    gear_ratios: list[float] = Field(min_length=1, description="gearbox ratios, first to top; one entry = single ratio")
+    final_drive: float = Field(gt=0, description="final drive ratio")
+    idle_rpm: float = Field(ge=0, description="engine idle speed, rpm; below it the clutch slips (0 for an electric motor)")
+    max_rpm: float = Field(gt=0, description="engine speed limit, rpm (fuel cut above)")
+    torque_curve: TorqueCurve = Field(description="full-load engine torque")
+    air_density: float = Field(1.225, gt=0, description="rho, kg/m^3")
+    upshift_rpm: float | None = Field(None, gt=0, description="automatic upshift above this rpm; default 0.92 * max_rpm")
+    downshift_rpm: float | None = Field(None, gt=0, description="automatic downshift below this rpm; default from the ratio steps")
+    tire_model: Literal["linear", "saturating"] = Field(
+        "linear",
+        description="linear: the design note's linear tires; saturating: axle forces capped at mu F_z "
+        "(friction circle with the longitudinal force)",
+    )
+    low_speed_blend: float = Field(1.5, gt=0, description="speed of the 50/50 dynamic-kinematic blend, m/s")
+    low_speed_blend_width: float = Field(0.5, gt=0, description="width of the tanh blend, m/s")
+    kinematic_relaxation_time: float = Field(
+        0.05, gt=0, description="time constant pulling v_y, r to the kinematic values at low speed, s"
+    )
+
+    @model_validator(mode="after")
+    def _geometry_and_powertrain(self) -> "VehicleParams":
+        if self.lf + self.lr + self.front_overhang > self.length:
+            raise ValueError(
+                f"lf + lr + front_overhang = {self.lf + self.lr + self.front_overhang:.3f} m exceeds length = {self.length} m"
+            )
+        if self.max_rpm <= self.idle_rpm:
+            raise ValueError(f"max_rpm ({self.max_rpm}) must exceed idle_rpm ({self.idle_rpm})")
+        if any(g <= 0 for g in self.gear_ratios):
+            raise ValueError("gear_ratios must be > 0")
+        if any(b >= a for a, b in zip(self.gear_ratios, self.gear_ratios[1:])):
+            raise ValueError("gear_ratios must be strictly decreasing (first gear first)")
+        up, down = self.shift_rpm()
+        if not self.idle_rpm <= down < up <= self.max_rpm:
+            raise ValueError(f"need idle_rpm <= downshift_rpm ({down:.0f}) < upshift_rpm ({up:.0f}) <= max_rpm")
+        step = max((a / b for a, b in zip(self.gear_ratios, self.gear_ratios[1:])), default=1.0)
+        if down * step >= up:
+            raise ValueError(
+                f"downshift_rpm ({down:.0f}) x largest ratio step ({step:.2f}) must stay below upshift_rpm "
+                f"({up:.0f}), else the gearbox hunts"
+            )
+        return self
+
+    @property
+    def area(self) -> float:
+        """Frontal area A [m^2]: as given, else 0.8 L_y L_z (design note)."""
+        return self.frontal_area if self.frontal_area is not None else 0.8 * self.width * self.height
+
+    def shift_rpm(self) -> tuple[float, float]:
+        """(upshift, downshift) thresholds in rpm, defaults filled in."""
+        up = self.upshift_rpm if self.upshift_rpm is not None else 0.92 * self.max_rpm
+        if self.downshift_rpm is not None:
+            return up, self.downshift_rpm
+        step = max((a / b for a, b in zip(self.gear_ratios, self.gear_ratios[1:])), default=1.0)
+        return up, max(self.idle_rpm, 0.8 * up / step)
+
+    def resolved(self) -> dict[str, Any]:
+        """All fields with defaults filled in (what `presets show` prints, what runs record)."""
+        data = self.model_dump(exclude_none=True)
+        up, down = self.shift_rpm()
+        data.update(frontal_area=self.area, upshift_rpm=up, downshift_rpm=down)
+        data["torque_curve"] = self.torque_curve.model_dump(exclude_none=True)
+        return data
+
+
+def _validated(data: Mapping[str, Any], source: str) -> VehicleParams:
+    try:
+        return VehicleParams.model_validate(dict(data))
+    except ValidationError as err:
+        raise InputError(describe_validation_error(source, err)) from None
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"{path}: not valid TOML: {err}") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read: {err.strerror}") from None
+
+
+def load_params(path: str | Path) -> VehicleParams:
+    """Read and validate a vehicle parameter TOML file."""
+    path = Path(path)
+    return _validated(_read_toml(path), str(path))
+
+
+def preset_names() -> list[str]:
+    """Names of the presets shipped with the package."""
+    folder = resources.files("vdm_traffic.vehicle") / "presets"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_preset(name: str) -> VehicleParams:
+    """A shipped preset by name."""
+    if name not in preset_names():
+        raise InputError(f"unknown preset {name!r}; available: {', '.join(preset_names())}")
+    text = (resources.files("vdm_traffic.vehicle") / "presets" / f"{name}.toml").read_text()
+    return _validated(tomllib.loads(text), f"preset {name}")
+
+
+def with_overrides(params: VehicleParams, overrides: Mapping[str, Any], source: str = "overrides") -> VehicleParams:
+    """A copy with some fields replaced, validated as a whole (derived defaults recomputed)."""
+    if not overrides:
+        return params
+    data = params.model_dump(exclude_none=True)
+    data.update(overrides)
+    return _validated(data, source)
+
+
+def resolve_vehicle(preset: str | None = None, params_file: str | Path | None = None) -> VehicleParams:
+    """The vehicle named by exactly one of a preset name or a parameter file."""
+    if (preset is None) == (params_file is None):
+        raise InputError("give exactly one of --preset NAME or --params FILE.toml")
+    return load_preset(preset) if preset is not None else load_params(params_file)  # type: ignore[arg-type]

@@ -1,0 +1,206 @@
+"""Typed, immutable model state, controls, road and the compiled model constants.
+
+Frames: x, y are the centre of gravity in SUMO's network frame (m, east/north);
+yaw is counter-clockwise from +x (rad); vx, vy are body-frame velocities (m/s, x
+forward, y left); yaw_rate is counter-clockwise (rad/s). Every field may be a float
+(one vehicle) or a numpy array with a leading vehicle axis (a batch).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Sequence
+
+import numpy as np
+
+from vdm_traffic.vehicle.backend import table
+from vdm_traffic.vehicle.params import RPM_TO_RAD_S, VehicleParams
+
+GRAVITY = 9.80665  # m/s^2, standard gravity
+
+
+class VehicleState(NamedTuple):
+    x: Any  # m, CoG, network frame
+    y: Any  # m, CoG, network frame
+    yaw: Any  # rad, CCW from +x
+    vx: Any  # m/s, body frame forward
+    vy: Any  # m/s, body frame left
+    yaw_rate: Any  # rad/s, CCW
+    gear: Any = 0  # index into gear_ratios (0 = first)
+
+
+class Controls(NamedTuple):
+    throttle: Any  # [0, 1]
+    brake: Any  # [0, 1]
+    steer: Any  # [-1, 1], positive = left; road-wheel angle delta = max_steer_angle * steer
+
+
+class Road(NamedTuple):
+    grade: Any = 0.0  # rad, positive uphill in the direction of travel
+    bank: Any = 0.0  # rad, positive when gravity pushes the car to its left (+y)
+    mu: Any = 0.0  # tire-road friction; <= 0 means "the vehicle's friction_coefficient"
+
+
+class Forces(NamedTuple):
+    """Force breakdown at the end of a step (N), for recording. Longitudinal terms are magnitudes
+    along the body x axis with the sign they act with: drive >= 0, brake/aero/roll resist motion,
+    grade > 0 uphill (pulls back)."""
+
+    drive: Any
+    brake: Any
+    aero: Any
+    roll: Any
+    grade: Any
+    lateral_front: Any  # F_yf, axle (both tires), body y
+    lateral_rear: Any  # F_yr
+    engine_rpm: Any
+    ax: Any  # m/s^2, body-frame acceleration of the CoG: vx' - r vy
+    ay: Any  # m/s^2, vy' + r vx
+
+
+class ModelParams(NamedTuple):
+    """Numbers the physics uses, derived once from `VehicleParams` (SI, rad/s).
+
+    Fields are floats for one vehicle or arrays (tables: 2-D, one row per vehicle) for a
+    heterogeneous batch, see `stack_params`.
+    """
+
+    mass: Any
+    inertia_z: Any
+    lf: Any
+    lr: Any
+    wheelbase: Any
+    c_front: Any  # axle cornering stiffness 2 C_af, N/rad
+    c_rear: Any  # 2 C_ar
+    mu: Any
+    rolling: Any  # f_r
+    aero: Any  # 0.5 rho A C_d, N s^2/m^2
+    wheel_radius: Any
+    efficiency: Any
+    brake_force: Any  # T_b / r_w, N at full brake
+    max_steer: Any  # C_delta, rad
+    ratios: Any  # total ratio per gear: gear x final drive
+    top_gear: Any  # index of the last gear
+    omega_idle: Any  # rad/s
+    omega_max: Any  # rad/s, fuel cut starts
+    omega_up: Any  # rad/s, upshift threshold
+    omega_down: Any  # rad/s, downshift threshold
+    torque_omega: Any  # full-load torque table abscissae, rad/s (fuel cut included, sentinels at the ends)
+    torque_table: Any  # N m
+    torque_slope: Any  # N m s/rad, per table segment
+    saturating: Any  # 1.0 for friction-limited tires, 0.0 for linear
+    blend_speed: Any
+    blend_width: Any
+    relax_time: Any
+    cog_to_front: Any  # CoG to front bumper, m (lf + front overhang)
+    kernel: Any = None  # parameter-only constants of the substep kernel (see `kernel_constants`)
+
+
+def kernel_constants(mp: ModelParams) -> tuple:
+    """Parameter-only constants of `dynamics.make_rates`, computed once per vehicle (floats or arrays)."""
+    cf, cr, lf, lr, m, iz = mp.c_front, mp.c_rear, mp.lf, mp.lr, mp.mass, mp.inertia_z
+    return (
+        mp.ratios, 1.0 / mp.wheel_radius, mp.torque_omega, mp.torque_table, mp.torque_slope, mp.aero,
+        mp.blend_speed, 1.0 / mp.blend_width, cf, cr, lf, lr, 1.0 / m, 1.0 / iz, 1.0 / mp.relax_time,
+        (cf + cr) / m, (cr * lr - cf * lf) / m, (cr * lr - cf * lf) / iz, (cf * lf * lf + cr * lr * lr) / iz,
+        mp.omega_up, mp.omega_down, mp.top_gear, mp.saturating,
+    )
+
+
+FUEL_CUT_BAND = 0.002  # torque fades to zero over 0.2 % above max_rpm (a rev limiter without chatter)
+POLY_SAMPLES = 257  # points tabulating a quadratic torque curve (error < 1e-5 of the torque)
+
+
+def torque_table(p: VehicleParams) -> tuple[tuple[float, ...], ...]:
+    """Full-load torque as one piecewise-linear table in rad/s: T(idle) below idle (clutch slip),
+    the curve up to max rpm, then the fuel cut.
+
+    A quadratic curve is tabulated between idle and max rpm (the engine never runs outside,
+    below idle the clutch slips); its interpolation error is below 1e-5 of the torque.
+    """
+    curve = p.torque_curve
+    w_max = p.max_rpm * RPM_TO_RAD_S
+    w_idle = p.idle_rpm * RPM_TO_RAD_S
+    if curve.poly is not None:
+        ws = [w_idle + (w_max - w_idle) * i / (POLY_SAMPLES - 1) for i in range(POLY_SAMPLES)]
+    else:
+        inner = [r * RPM_TO_RAD_S for r in curve.rpm]  # type: ignore[union-attr]
+        ws = [w_idle] + [w for w in inner if w_idle < w < w_max] + [w_max]
+    # below idle the clutch slips and the engine delivers its idle torque: the flat left end
+    ts = [max(curve.at_rad_s(w), 0.0) for w in ws]
+    return table(tuple(ws) + (w_max * (1.0 + FUEL_CUT_BAND),), tuple(ts) + (0.0,))
+
+
+def compile_params(p: VehicleParams) -> ModelParams:
+    """Derive the model constants of one vehicle."""
+    up, down = p.shift_rpm()
+    table_w, table_t, table_s = torque_table(p)
+    mp = ModelParams(
+        mass=p.mass,
+        inertia_z=p.inertia_z,
+        lf=p.lf,
+        lr=p.lr,
+        wheelbase=p.lf + p.lr,
+        c_front=2.0 * p.cornering_stiffness_front,
+        c_rear=2.0 * p.cornering_stiffness_rear,
+        mu=p.friction_coefficient,
+        rolling=p.rolling_resistance,
+        aero=0.5 * p.air_density * p.area * p.drag_coefficient,
+        wheel_radius=p.wheel_radius,
+        efficiency=p.drivetrain_efficiency,
+        brake_force=p.brake_torque / p.wheel_radius,
+        max_steer=p.max_steer_angle,
+        ratios=tuple(g * p.final_drive for g in p.gear_ratios),
+        top_gear=len(p.gear_ratios) - 1,
+        omega_idle=p.idle_rpm * RPM_TO_RAD_S,
+        omega_max=p.max_rpm * RPM_TO_RAD_S,
+        omega_up=up * RPM_TO_RAD_S,
+        omega_down=down * RPM_TO_RAD_S,
+        torque_omega=table_w,
+        torque_table=table_t,
+        torque_slope=table_s,
+        saturating=1.0 if p.tire_model == "saturating" else 0.0,
+        blend_speed=p.low_speed_blend,
+        blend_width=p.low_speed_blend_width,
+        relax_time=p.kinematic_relaxation_time,
+        cog_to_front=p.lf + p.front_overhang,
+    )
+    return mp._replace(kernel=kernel_constants(mp))
+
+
+def _pad_rows(rows: Sequence[tuple[float, ...]], extend_x: bool) -> np.ndarray:
+    """Equal-length rows: repeat the last value (x tables keep increasing past the end)."""
+    width = max(len(r) for r in rows)
+    out = np.empty((len(rows), width))
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+        for k in range(len(r), width):
+            out[i, k] = out[i, k - 1] + (1.0 if extend_x else 0.0)
+    return out
+
+
+def stack_params(params: Sequence[ModelParams]) -> ModelParams:
+    """One `ModelParams` of per-vehicle arrays from several vehicles (a heterogeneous batch)."""
+    fields: dict[str, Any] = {}
+    for name in ModelParams._fields[:-1]:
+        values = [getattr(p, name) for p in params]
+        if name in ("ratios", "torque_table", "torque_slope"):
+            fields[name] = _pad_rows(values, extend_x=False)
+        elif name == "torque_omega":
+            fields[name] = _pad_rows(values, extend_x=True)
+        elif name == "top_gear":
+            fields[name] = np.array(values, dtype=int)
+        else:
+            fields[name] = np.array(values, dtype=float)
+    mp = ModelParams(**fields)
+    return mp._replace(kernel=kernel_constants(mp))
+
+
+def stack_states(states: Sequence[VehicleState]) -> VehicleState:
+    """A batch state from single-vehicle states."""
+    cols = list(zip(*states))
+    return VehicleState(*(np.array(c, dtype=float) for c in cols[:-1]), gear=np.array(cols[-1], dtype=int))
+
+
+def unstack_state(state: VehicleState, i: int) -> VehicleState:
+    """Vehicle i of a batch state, as plain floats."""
+    return VehicleState(*(float(v[i]) for v in state[:-1]), gear=int(state.gear[i]))
