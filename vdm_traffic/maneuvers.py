@@ -16,7 +16,6 @@ import numpy as np
 
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
-from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.dynamics import derivatives
 from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP, step
 from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState
@@ -40,10 +39,10 @@ class ManeuverResult:
 
 
 def gear_for_speed(v: float, mp: ModelParams) -> int:
-    """The gear the shift schedule settles in at speed v (0 = first)."""
-    gear = 0
-    while gear < mp.top_gear and mp.ratios[gear] * v / mp.wheel_radius > mp.omega_up:
-        gear += 1
+    """The gear an automatic holds when cruising at v (0 = first): the highest one above the downshift rpm."""
+    gear = mp.top_gear
+    while gear > 0 and mp.ratios[gear] * v / mp.wheel_radius < mp.omega_down:
+        gear -= 1
     return gear
 
 

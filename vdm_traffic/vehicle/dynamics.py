@@ -96,7 +96,7 @@ def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, A
         omega = ratio * vx * inv_rw  # engine speed if the clutch is closed; below idle the table gives T(idle)
         f_drive = minimum(thr * ratio * interp(omega, tq_w, tq_t, tq_s), grip)
         f_aero = aero * vx * vx
-        f_x = maximum(f_drive - f_aero - resist, (vx > V_REST) * -1e30)  # at rest resistances only hold
+        f_x = f_drive - f_aero - resist
 
         w = 0.0 if kinematic else 0.5 * (tanh((vx - v_blend) * inv_blend) + 1.0)
         inv_vs = 1.0 / maximum(vx, V_SLIP_MIN)
@@ -114,7 +114,9 @@ def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, A
         relax = (1.0 - w) * inv_tau
         dvy = w * ((f_yf + f_yr) * inv_m - r * vx + bank_acc) + relax * (lr * r_kin - vy)
         dr = w * (lf * f_yf - lr * f_yr) * inv_iz + relax * (r_kin - r)
-        dvx = f_x * inv_m + w * r * vy  # the r v_y term fades out with the dynamic model
+        # m (v_x' - r v_y) = F_x; the r v_y term fades out with the dynamic model. At rest the
+        # resistances (brake, rolling) can only hold the car: no roll-back, no creep.
+        dvx = maximum(f_x * inv_m + w * r * vy, (vx > V_REST) * -1e30)
         kw = w * inv_vs
         next_gear = gear + ((omega > w_up) & (gear < top_gear)) - ((omega < w_down) & (gear > 0))
         return (dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,

@@ -6,7 +6,7 @@ Per substep h (<= max_substep, default 10 ms):
   with J the analytic lateral Jacobian. A-stable: the stiff low-speed eigenvalues
   (~ -(C_f + C_r)/(m v_x)) cannot explode; second order for the linear tire model;
 - longitudinal v_x: explicit Euler, clamped at 0 (brake and rolling resistance stop the
-  car, they never push it backwards);
+  car, they never push it backwards); at rest v_y and r are zero;
 - pose: trapezoidal on yaw, midpoint velocities and heading for x, y.
 One derivative evaluation per substep. The outer step only sets how many substeps are
 taken, so any step from 0.01 s to 1 s gives the same physics up to integration error.
@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 from vdm_traffic.vehicle.backend import ops_for
-from vdm_traffic.vehicle.dynamics import forces_of, make_rates, step_constants
+from vdm_traffic.vehicle.dynamics import V_REST, forces_of, make_rates, step_constants
 from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState
 
 DEFAULT_MAX_SUBSTEP = 0.01  # s
@@ -59,6 +59,8 @@ def step(
         vy1 = vy + (a22 * dvy + a12 * dr) * inv_det
         r1 = r + (a11 * dr + a21 * dvy) * inv_det
         vx1 = maximum(vx + h * dvx, 0.0)
+        moving = vx1 > V_REST  # a car standing on its tires neither slides nor turns
+        vy1, r1 = vy1 * moving, r1 * moving
         yaw1 = yaw + half * (r + r1)
         heading = 0.5 * (yaw + yaw1)
         c, sn = cos(heading), sin(heading)

@@ -1,0 +1,72 @@
+"""Benchmark of the vehicle model: single-vehicle substep cost (floats) and batch throughput (numpy).
+
+Prints figures measured in this one run, plus the ratio of batched to single throughput
+(machines are shared and noisy: compare ratios, not absolute numbers across runs).
+Usage: python tools/bench_vehicle.py [--batch 10000] [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from vdm_traffic.vehicle.integrate import step, substeps
+from vdm_traffic.vehicle.params import load_preset
+from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
+
+
+def best_of(repeat: int, fn) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--batch", type=int, default=10_000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--dt", type=float, default=0.1, help="outer (SUMO) step, s; substeps of <= 10 ms")
+    args = ap.parse_args()
+    mp = compile_params(load_preset("midsize-sedan"))
+    road = Road()
+    n_sub = substeps(args.dt)
+
+    single = VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 3)
+    controls = Controls(0.3, 0.0, 0.05)
+    outer = 2000
+
+    def run_single():
+        s = single
+        for _ in range(outer):
+            s, _ = step(s, controls, mp, road, args.dt)
+
+    t_single = best_of(args.repeat, run_single) / (outer * n_sub)
+
+    n = args.batch
+    rng = np.random.default_rng(0)
+    batch = VehicleState(np.zeros(n), np.zeros(n), np.zeros(n), rng.uniform(5, 35, n), np.zeros(n), np.zeros(n),
+                         np.full(n, 3))
+    bcontrols = Controls(rng.uniform(0, 1, n), np.zeros(n), rng.uniform(-0.1, 0.1, n))
+    outer_b = 20
+
+    def run_batch():
+        s = batch
+        for _ in range(outer_b):
+            s, _ = step(s, bcontrols, mp, road, args.dt)
+
+    t_batch = best_of(args.repeat, run_batch) / (outer_b * n_sub)
+    print(f"outer step {args.dt} s = {n_sub} substeps")
+    print(f"single vehicle (floats):   {t_single * 1e6:8.2f} us per substep   "
+          f"({1 / t_single / 1e6:.3f} M vehicle-substeps/s)")
+    print(f"batch of {n} (numpy):   {n / t_batch / 1e6:8.2f} M vehicle-substeps/s   "
+          f"({t_batch * 1e6 / n:.3f} us per vehicle-substep)")
+    print(f"ratio batched/single throughput: {(n / t_batch) * t_single:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
