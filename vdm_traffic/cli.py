@@ -123,6 +123,66 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_bar(enabled: bool):
+    if not enabled:
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=100.0, unit="%", bar_format="{l_bar}{bar}| {n:.0f}% sim [{elapsed}<{remaining}]",
+               file=sys.stderr, disable=None)
+
+    def update(done: float, total: float) -> None:
+        bar.n = min(100.0, 100.0 * done / total)
+        bar.refresh()
+
+    return update, bar.close
+
+
+def _one_line(summary: dict[str, Any], out: Path) -> str:
+    parts = []
+    for ego, m in summary["egos"].items():
+        def fmt(key: str, unit: str, digits: int = 2) -> str:
+            v = m.get(key)
+            return "n/a" if v is None else f"{v:.{digits}f} {unit}"
+        parts.append(f"{ego}: {m['end_reason']}, {fmt('travel_time_s', 's', 1)}, {fmt('distance_m', 'm', 0)}, "
+                     f"lane offset rms {fmt('lateral_offset_rms_m', 'm', 3)}, speed error rms "
+                     f"{fmt('speed_error_rms_mps', 'm/s')}, {m['collisions']} collisions")
+    return f"{summary['mode']} run: " + "; ".join(parts) + f"; wall {summary['wall_time_s']:.1f} s -> {out}"
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from vdm_traffic.cosim import CoSimulation
+    from vdm_traffic.scenario import load_scenario
+
+    scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode)
+    out = Path(args.out) if args.out else Path("runs") / f"{scn.path.stem}-{scn.spec.driver.mode}"
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a directory")
+    update, close = _progress_bar(not args.quiet)
+    try:
+        result = CoSimulation(scn, out, gui=args.gui, progress=update).run()
+    except KeyboardInterrupt:
+        close()
+        print(f"vdm-traffic: interrupted; what was recorded is in {out}", file=sys.stderr)
+        return 130
+    close()
+    print(_one_line(result.summary, out))
+    ok = all(m["end_reason"] in ("arrived", "duration") for m in result.summary["egos"].values())
+    return 0 if ok else 1
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    if args.what == "scenario":
+        from vdm_traffic.scenario import scenario_schema
+
+        print(json.dumps(scenario_schema(), indent=2))
+    else:
+        from vdm_traffic.vehicle.params import VehicleParams
+
+        print(json.dumps(VehicleParams.model_json_schema(), indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="vdm-traffic", description="Dynamic-bicycle-model ego vehicles in SUMO traffic.")
     parser.add_argument("--version", action="version", version=f"vdm-traffic {__version__}")
@@ -149,6 +209,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mu", type=float, help="tire-road friction (default: the vehicle's)")
     p.add_argument("--out", required=True, help="output table, .csv or .parquet")
     p.set_defaults(func=_cmd_maneuver)
+
+    p = sub.add_parser("run", help="run a scenario: dynamic (or kinematic) egos in SUMO traffic")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--mode", choices=["dynamic", "kinematic"], help="override the scenario's driver mode")
+    p.add_argument("--out", help="output directory (default runs/<scenario>-<mode>)")
+    p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
+    p.add_argument("--gui", action="store_true", help="watch in sumo-gui (socket TraCI; slower)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("schema", help="print the JSON schema of a file format")
+    p.add_argument("what", choices=["scenario", "vehicle"])
+    p.set_defaults(func=_cmd_schema)
     return parser
 
 

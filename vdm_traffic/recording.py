@@ -48,3 +48,76 @@ def write_json(data: Any, path: str | Path) -> Path:
     path = Path(path)
     atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n"))
     return path
+
+
+TRAJECTORY_COLUMNS = (
+    "t", "ego", "x", "y", "z", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "throttle", "brake", "steer", "delta",
+    "gear", "rpm", "f_drive", "f_brake", "f_aero", "f_roll", "f_grade", "f_yf", "f_yr", "edge", "lane", "lane_pos",
+    "lateral_offset", "v_desired", "leader", "gap", "leader_speed", "slope", "grade", "in_junction", "lane_change",
+)
+_STRING_COLUMNS = {"ego", "edge", "lane", "leader"}
+_BOOL_COLUMNS = {"in_junction", "lane_change"}
+_INT_COLUMNS = {"gear"}
+
+
+class Recorder:
+    """Per-step rows of all egos, column-wise; written as Parquet (SI units, radians)."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+
+    def add(self, row: tuple) -> None:
+        self.rows.append(row)
+
+    def columns(self) -> dict[str, list]:
+        cols = list(zip(*self.rows)) if self.rows else [[] for _ in TRAJECTORY_COLUMNS]
+        return dict(zip(TRAJECTORY_COLUMNS, (list(c) for c in cols)))
+
+    def table(self) -> pa.Table:
+        cols = self.columns()
+        arrays = {}
+        for name in TRAJECTORY_COLUMNS:
+            values = cols[name]
+            if name in _STRING_COLUMNS:
+                arrays[name] = pa.array(values, type=pa.string())
+            elif name in _BOOL_COLUMNS:
+                arrays[name] = pa.array(values, type=pa.bool_())
+            elif name in _INT_COLUMNS:
+                arrays[name] = pa.array(values, type=pa.int32())
+            else:
+                arrays[name] = pa.array(values, type=pa.float64())
+        return pa.table(arrays)
+
+
+def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float], lengths: dict[str, float]) -> Path:
+    """The egos' trajectories in SUMO's FCD format (front-bumper positions, SUMO angles), for sumolib and sumo-gui."""
+    import math
+    from xml.sax.saxutils import quoteattr
+
+    from vdm_traffic.sumo.convert import sumo_angle
+
+    idx = {name: i for i, name in enumerate(TRAJECTORY_COLUMNS)}
+    by_time: dict[float, list[tuple]] = {}
+    for row in rows:
+        by_time.setdefault(row[idx["t"]], []).append(row)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as fh:
+            fh.write('<?xml version="1.0" encoding="UTF-8"?>\n<fcd-export>\n')
+            for t in sorted(by_time):
+                fh.write(f'    <timestep time="{t:.2f}">\n')
+                for r in by_time[t]:
+                    ego, yaw = r[idx["ego"]], r[idx["yaw"]]
+                    d = cog_to_front[ego]
+                    x, y = r[idx["x"]] + d * math.cos(yaw), r[idx["y"]] + d * math.sin(yaw)
+                    speed = math.hypot(r[idx["vx"]], r[idx["vy"]])
+                    pos = r[idx["lane_pos"]]
+                    fh.write(f'        <vehicle id={quoteattr(ego)} x="{x:.2f}" y="{y:.2f}" z="{r[idx["z"]]:.2f}" '
+                             f'angle="{sumo_angle(yaw):.2f}" type="vdm_ego" speed="{speed:.2f}" '
+                             f'pos="{0.0 if pos != pos else pos:.2f}" lane={quoteattr(r[idx["lane"]])} '
+                             f'slope="{math.degrees(r[idx["slope"]]):.2f}"/>\n')
+                fh.write("    </timestep>\n")
+            fh.write("</fcd-export>\n")
+
+    atomic_write(Path(path), write)
+    return Path(path)

@@ -17,11 +17,12 @@ from vdm_traffic.vehicle.state import ModelParams
 
 class LateralGains(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
-    k_offset: float = Field(2.0, ge=0, description="Stanley gain on the front-axle offset, 1/s")
+    k_offset: float = Field(2.5, ge=0, description="Stanley gain on the tracked point's offset, 1/s")
     k_heading: float = Field(1.0, ge=0, description="gain on the heading error")
     k_yaw_damping: float = Field(0.05, ge=0, description="yaw-rate damping, s (delta -= k (r - v kappa))")
-    k_integral: float = Field(0.5, ge=0, description="integral gain on the offset, rad/(m s)")
+    k_integral: float = Field(0.02, ge=0, description="integral gain on the offset, rad/(m s) (small: the feedforward is exact for the linear model)")
     integral_limit: float = Field(0.05, gt=0, description="bound of the integral term, rad")
+    integral_zone: float = Field(0.3, gt=0, description="integrate only while |offset| is below this, m")
     soft_speed: float = Field(1.0, gt=0, description="softening speed in atan(k e / (v + v_s)), m/s")
 
 
@@ -40,18 +41,32 @@ def lateral_command(
     dt: float,
     mp: ModelParams,
     gains: LateralGains,
+    understeer_gradient: float = 0.0,
+    point_ahead: float | None = None,
 ) -> LateralCommand:
-    """Normalised steer for a front-axle offset [m, + = left of the path], heading error
-    [rad, vehicle minus path, + = CCW], path curvature [1/m, + = left turn] at speed v [m/s]."""
+    """Normalised steer for the offset of a tracked point `point_ahead` m ahead of the CoG
+    (default: the front axle) [m, + = left of the path], heading error
+    [rad, vehicle minus path, + = CCW], path curvature [1/m, + = left turn] at speed v [m/s].
+
+    Feedforward: the steady-state steer of the linear model, delta = L kappa + K v^2 kappa
+    (K the understeer gradient, rad/(m/s^2); 0 gives the kinematic atan(L kappa)). With the
+    tracked point (d ahead of the CoG) on the path in steady cornering the body is not tangent
+    to it: the point moves at (v_y + d r)/v_x to the body axis, so the heading error is
+    -kappa (l_r + d - m l_f v^2 / (L C_r)) (Rajamani 2.27-2.28 with the steady axle forces);
+    the heading feedback acts on the deviation from that, not on the raw error."""
     integral_term = max(-gains.integral_limit, min(gains.integral_limit, gains.k_integral * integral))
+    rear_slip = mp.mass * mp.lf / (mp.wheelbase * mp.c_rear) if understeer_gradient else 0.0
+    d = mp.lf if point_ahead is None else point_ahead
+    steady_heading_error = -curvature * (mp.lr + d - rear_slip * v * v)
     delta = (
         math.atan(mp.wheelbase * curvature)
-        - gains.k_heading * heading_error
+        + understeer_gradient * v * v * curvature
+        - gains.k_heading * (heading_error - steady_heading_error)
         - math.atan(gains.k_offset * offset / (abs(v) + gains.soft_speed))
         - gains.k_yaw_damping * (yaw_rate - v * curvature)
         - integral_term
     )
     steer = delta / mp.max_steer
-    if -1.0 < steer < 1.0 and v > gains.soft_speed:
+    if -1.0 < steer < 1.0 and v > gains.soft_speed and abs(offset) < gains.integral_zone:
         integral += offset * dt
     return LateralCommand(max(-1.0, min(1.0, steer)), integral)

@@ -1,0 +1,419 @@
+"""The lockstep loop: SUMO's intention -> driver -> vehicle substeps -> pose back into SUMO -> step -> record.
+
+Per SUMO step and active ego (dynamic mode):
+1. read SUMO (after the last step): wanted speed `getSpeedWithoutTraCI`, lane-change wish,
+   lane, lateral offset, leader, slope; record the row for this time;
+2. keep the reference path (lanes ahead on the route) and start a lane change when SUMO's
+   lane-change model wants one;
+3. driver + vehicle model over the step, in control periods of ~50 ms (substeps <= 10 ms);
+4. push the pose: front bumper and SUMO angle via moveToXY;
+5. simulationStep; events (departures, arrivals, teleports, collisions);
+6. publish the true speed and acceleration with setPreviousSpeed, so followers react to it.
+Kinematic mode lets SUMO drive the ego and records the same columns, derived where SUMO
+has no value (inverse model for pedals and forces, yaw rate from the heading).
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from vdm_traffic import __version__
+from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
+from vdm_traffic.driver.longitudinal import required_force
+from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
+from vdm_traffic.maneuvers import gear_for_speed
+from vdm_traffic.metrics import basic_metrics, finite
+from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder, write_fcd, write_json
+from vdm_traffic.scenario import Ego, Scenario
+from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
+from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
+from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.dynamics import derivatives, max_drive_force
+from vdm_traffic.vehicle.integrate import step as vehicle_step
+from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState, compile_params
+
+PATH_AHEAD_TIME = 8.0  # s of driving the reference path covers (at least PATH_AHEAD_MIN m)
+PATH_AHEAD_MIN = 120.0  # m
+ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
+
+
+@dataclass
+class EgoRun:
+    """Loop bookkeeping of one ego (physics state is the immutable `state`)."""
+
+    ego: Ego
+    mp: ModelParams
+    k_us: float
+    status: str = "pending"  # pending -> active -> ended
+    end_reason: str | None = None
+    depart_time: float | None = None
+    end_time: float | None = None
+    state: VehicleState | None = None
+    forces: Forces | None = None
+    controls: Controls = Controls(0.0, 0.0, 0.0)
+    memory: DriverMemory = DriverMemory()
+    path: LanePath | None = None
+    route: tuple[str, ...] = ()
+    grade: float = 0.0
+    published_speed: float = math.nan  # m/s, the ego speed SUMO has now
+    speed_in_last_step: float = math.nan  # m/s, the ego speed SUMO planned the last step with
+    prev_yaw: float | None = None
+    delay_line: Any = None
+    collisions: list[dict[str, Any]] = field(default_factory=list)
+    teleports: int = 0
+    steps: int = 0
+
+    @property
+    def id(self) -> str:
+        return self.ego.spec.id
+
+
+@dataclass(frozen=True)
+class RunResult:
+    out_dir: Path
+    summary: dict[str, Any]
+
+
+def _end(run: EgoRun, reason: str, t: float) -> None:
+    if run.status != "ended":
+        run.status, run.end_reason, run.end_time = "ended", reason, t
+
+
+class CoSimulation:
+    """One scenario run. `run()` returns the summary; outputs go to `out_dir`."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path, gui: bool = False,
+                 progress: Callable[[float, float], None] | None = None) -> None:
+        self.scn = scenario
+        self.cfg = scenario.spec.driver
+        self.dynamic = self.cfg.mode == "dynamic"
+        self.dt = scenario.spec.sumo.step_length
+        self.out_dir = out_dir
+        self.gui = gui
+        self.progress = progress
+        self.recorder = Recorder()
+        self.runs = [EgoRun(e, mp := compile_params(e.vehicle), understeer_gradient(mp)) for e in scenario.egos]
+        self.by_id = {r.id: r for r in self.runs}
+        self.events: list[dict[str, Any]] = []
+        self.steps = 0
+
+    # -- the loop ---------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        log = self.out_dir / "sumo.log" if self.scn.spec.output.sumo_log else None
+        wall0 = time.perf_counter()
+        sumo: Sumo | None = None
+        failure: str | None = None
+        try:
+            sumo = Sumo(self.scn.sumo_args(log), gui=self.gui)
+            self.sumo_version = sumo.version()
+            self._insert_egos(sumo)
+            end = self.scn.end - 1e-9
+            while sumo.time < end and any(r.status != "ended" for r in self.runs):
+                t = sumo.time
+                for run in self.runs:
+                    if run.status == "active":
+                        self._before_step(sumo, run, t)
+                events = sumo.step()
+                self.steps += 1
+                self._after_step(sumo, events)
+                if self.progress:
+                    self.progress(sumo.time - self.scn.begin, self.scn.spec.sumo.duration)
+            t = sumo.time
+            for run in self.runs:  # the last row of each ego still driving
+                if run.status == "active" and sumo.exists(run.id):
+                    self._record(run, sumo.read(run.id), t)
+                _end(run, "duration" if run.status == "active" else "not departed", t)
+        except KeyboardInterrupt:
+            failure = "interrupted"
+        except SumoError as err:
+            failure = f"error: {err}"
+        finally:
+            t_end = self._safe_time(sumo)
+            if sumo is not None:
+                sumo.close()
+            for run in self.runs:
+                if run.status != "ended":
+                    _end(run, failure or "error: run aborted", t_end)
+        summary = self._write_outputs(time.perf_counter() - wall0, failure)
+        if failure == "interrupted":
+            raise KeyboardInterrupt
+        return RunResult(self.out_dir, summary)
+
+    @staticmethod
+    def _safe_time(sumo: Sumo | None) -> float:
+        try:
+            return sumo.time if sumo is not None else math.nan
+        except Exception:  # noqa: BLE001 - SUMO may be gone after a fatal error
+            return math.nan
+
+    def _insert_egos(self, sumo: Sumo) -> None:
+        for run in self.runs:
+            e = run.ego
+            if e.spec.inserted:
+                vtype = e.spec.vtype or sumo.ego_type("vdm_ego_type", e.vehicle.length, e.vehicle.width)
+                sumo.add_vehicle(run.id, e.edges or (), float(e.spec.depart or 0.0), vtype, e.spec.depart_lane,
+                                 e.spec.depart_speed)
+                if not sumo.route_is_valid(run.id):
+                    raise SumoError(f"ego {run.id!r}: SUMO rejects its route")
+
+    # -- per step -------------------------------------------------------------------------
+    def _before_step(self, sumo: Sumo, run: EgoRun, t: float) -> None:
+        r = sumo.read(run.id)
+        if self.dynamic and self._arrived(sumo, run, r):
+            self._record(run, r, t)
+            sumo.remove(run.id)
+            _end(run, "arrived", t)
+            return
+        self._record(run, r, t)
+        if self.dynamic:
+            self._drive(sumo, run, r, t)
+
+    def _after_step(self, sumo: Sumo, ev) -> None:
+        t = sumo.time
+        for vid in ev.departed:
+            run = self.by_id.get(vid)
+            if run is not None and run.status == "pending":
+                self._activate(sumo, run, t)
+        for c in ev.collisions:
+            event = {"t": t, "collider": c.collider, "victim": c.victim, "type": c.kind, "lane": c.lane}
+            self.events.append({"event": "collision", **event})
+            for vid in (c.collider, c.victim):
+                run = self.by_id.get(vid)
+                if run is not None and run.status == "active":
+                    run.collisions.append(event)
+                    sumo.remove(run.id)
+                    _end(run, "collision", t)
+        for vid in ev.teleported:
+            self.events.append({"event": "teleport", "t": t, "vehicle": vid})
+            run = self.by_id.get(vid)
+            if run is not None and run.status == "active":
+                run.teleports += 1
+                sumo.remove(run.id)
+                _end(run, "teleported", t)
+        for vid in ev.arrived:
+            run = self.by_id.get(vid)
+            if run is not None and run.status == "active":
+                _end(run, "arrived", t)
+        for run in self.runs:
+            if run.status != "active":
+                continue
+            if not sumo.exists(run.id):
+                _end(run, "removed", t)
+            elif self.dynamic:
+                sumo.publish_speed(run.id, run.state.vx, run.forces.ax)
+                run.speed_in_last_step, run.published_speed = run.published_speed, run.state.vx
+
+    def _activate(self, sumo: Sumo, run: EgoRun, t: float) -> None:
+        run.status, run.depart_time = "active", t
+        run.route = sumo.route(run.id)
+        r = sumo.read(run.id)
+        x, y = cog_from_front(r.x_front, r.y_front, r.yaw, run.mp.cog_to_front)
+        run.state = VehicleState(x, y, r.yaw, r.speed, 0.0, 0.0, gear_for_speed(r.speed, run.mp))
+        run.grade = self._clamp_grade(r.slope)
+        if self.dynamic:
+            sumo.take_control(run.id, run.ego.vehicle.length, run.ego.vehicle.width)
+            run.forces = derivatives(run.state, run.controls, run.mp, self._road(run, r.edge))[1]
+            run.delay_line = delay_line_for(self.cfg)
+            sumo.publish_speed(run.id, r.speed, 0.0)
+            run.speed_in_last_step = run.published_speed = r.speed
+
+    def _arrived(self, sumo: Sumo, run: EgoRun, r: EgoReading) -> bool:
+        """The front bumper is at the end of the route (SUMO never ends a moved vehicle's trip)."""
+        path = run.path
+        if r.route_index < len(run.route) - 1 or path is None or sumo.lane_edge(path.lanes[-1]) != run.route[-1]:
+            return False
+        s = run.state
+        front = front_from_cog(s.x, s.y, s.yaw, run.mp.cog_to_front)
+        remaining = path.length - path.project(*front, run.memory.hint).s
+        return remaining <= max(ARRIVAL_MARGIN, s.vx * self.dt)
+
+    def _road(self, run: EgoRun, edge: str) -> Road:
+        road = self.scn.spec.road
+        return Road(run.grade, road.bank.get(edge, 0.0), road.friction.get(edge, 0.0))
+
+    def _clamp_grade(self, slope: float) -> float:
+        g = self.scn.spec.road.max_grade
+        return max(-g, min(g, slope))
+
+    def _drive(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
+        cfg, mp, dt = self.cfg, run.mp, self.dt
+        # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
+        tau = self.scn.spec.road.grade_filter_time
+        run.grade += (self._clamp_grade(r.slope) - run.grade) * (min(dt / tau, 1.0) if tau > 0 else 1.0)
+        road = self._road(run, r.edge)
+        self._update_path(sumo, run, r, t)
+        # SUMO computed getSpeedWithoutTraCI in the last step from the state it had then (speed
+        # `speed_in_last_step`): it is the speed it wanted for now. Its wanted acceleration applies
+        # from the true present speed over the next step (using the value as next step's target
+        # instead would lag one step and halve every braking).
+        wanted_accel = (r.v_desired - run.speed_in_last_step) / dt
+        v_target = max(run.state.vx + wanted_accel * dt, 0.0)
+        n = max(1, math.ceil(dt / cfg.control_period - 1e-9))
+        h = dt / n
+        state, memory = run.state, run.memory
+        for j in range(n):
+            act = drive(t + j * h, state, v_target, dt - j * h, run.path, memory, mp, road, cfg, run.k_us, h,
+                        run.delay_line)
+            memory = act.memory
+            state, forces = vehicle_step(state, act.controls, mp, road, h, cfg.max_substep)
+        run.state, run.memory, run.forces, run.controls = state, memory, forces, act.controls
+        if not all(math.isfinite(v) for v in state[:6]):
+            raise SumoError(f"ego {run.id!r}: vehicle state became non-finite at t = {t:.2f} s")
+        sumo.move(run.id, *front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front), state.yaw)
+
+    def _update_path(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
+        cfg, state, memory = self.cfg, run.state, run.memory
+        ahead = max(PATH_AHEAD_MIN, state.vx * PATH_AHEAD_TIME)
+        lc = memory.lane_change
+        if lc is not None and lc.done(memory.s):
+            memory = memory._replace(lane_change=None, last_lane_change_end=t)
+        on_normal_lane = bool(r.lane) and not r.lane.startswith(":")
+        path = run.path
+        front = front_from_cog(state.x, state.y, state.yaw, run.mp.cog_to_front)
+        wish = 1 if r.wants_left else (-1 if r.wants_right else 0)
+        if wish != memory.wish:
+            memory = memory._replace(wish=wish, wish_since=t)
+        if memory.lane_change is None:
+            target = r.lane_index + wish
+            confirmed = r.lc_urgent or t - memory.wish_since >= cfg.lane_change_confirm
+            moving = r.lc_strategic or state.vx >= cfg.lane_change_min_speed
+            if (wish and confirmed and moving and on_normal_lane
+                    and t - memory.last_lane_change_end >= cfg.lane_change_cooldown
+                    and 0 <= target < sumo.edge_lane_count(r.edge)):
+                candidate = self._path_from(sumo, run, f"{r.edge}_{target}", r.route_index, ahead + r.lane_pos)
+                if r.lc_strategic or self._continues(sumo, run, candidate, r.route_index):
+                    path = candidate
+                    proj = path.project(*front)
+                    length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
+                    memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
+                                             hint=proj.segment, s=proj.s, lat_integral=0.0)
+            elif path is None or (on_normal_lane and sumo.lane_edge(r.lane) not in self._edges(sumo, path)):
+                # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
+                path = self._path_from(sumo, run, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
+                memory = memory._replace(hint=None)
+        if path is not None and memory.hint is not None:
+            remaining = path.length - memory.s
+            if remaining < 0.5 * ahead and sumo.lane_edge(path.lanes[-1]) != run.route[-1]:
+                lane = path.lane_at(memory.s)
+                start = path.lane_starts[path.lanes.index(lane)]
+                path = self._path_from(sumo, run, lane, r.route_index, ahead + memory.s - start)
+                memory = memory._replace(hint=None)
+        run.path, run.memory = path, memory
+
+    @staticmethod
+    def _continues(sumo: Sumo, run: EgoRun, path: LanePath, route_index: int) -> bool:
+        """The path leaves the current edge along the route (or the route ends on this edge)."""
+        return route_index >= len(run.route) - 1 or any(
+            sumo.lane_edge(lane) == run.route[route_index + 1] for lane in path.lanes)
+
+    @staticmethod
+    def _edges(sumo: Sumo, path: LanePath) -> set[str]:
+        return {sumo.lane_edge(lane) for lane in path.lanes}
+
+    def _path_from(self, sumo: Sumo, run: EgoRun, lane: str, route_index: int, ahead: float) -> LanePath:
+        """The reference path from the start of `lane` along the route, `ahead` m long (or to the route end)."""
+        if not lane:
+            raise SumoError(f"ego {run.id!r} is off the road network")
+        return build_path(sumo, plan_lanes(sumo, lane, run.route, route_index, ahead))
+
+    # -- recording -------------------------------------------------------------------------
+    def _record(self, run: EgoRun, r: EgoReading, t: float) -> None:
+        mp = run.mp
+        if self.dynamic:
+            s, f, c = run.state, run.forces, run.controls
+            row_state = (s.x, s.y, r.z, s.yaw, s.vx, s.vy, s.yaw_rate, f.ax, f.ay, c.throttle, c.brake, c.steer,
+                         c.steer * mp.max_steer, s.gear + 1, f.engine_rpm, f.drive, f.brake, f.aero, f.roll, f.grade,
+                         f.lateral_front, f.lateral_rear)
+            lane_change = run.memory.lane_change is not None
+        else:
+            row_state = self._kinematic_row(run, r)
+            lane_change = False
+        run.steps += 1
+        self.recorder.add((t, run.id, *row_state, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
+                           r.leader, r.gap, r.leader_speed, r.slope, run.grade, r.lane.startswith(":"),
+                           lane_change))
+
+    def _kinematic_row(self, run: EgoRun, r: EgoReading) -> tuple:
+        """SUMO drives: the same columns, derived (inverse model for pedals and forces)."""
+        mp = run.mp
+        x, y = cog_from_front(r.x_front, r.y_front, r.yaw, mp.cog_to_front)
+        yaw_rate = 0.0 if run.prev_yaw is None else math.remainder(r.yaw - run.prev_yaw, 2 * math.pi) / self.dt
+        run.prev_yaw = r.yaw
+        v, a = r.speed, r.acceleration
+        run.grade = self._clamp_grade(r.slope)
+        road = self._road(run, r.edge)
+        gear = gear_for_speed(v, mp)
+        need = required_force(v, a, mp, road)
+        drive_max = max_drive_force(v, gear, mp, FloatOps)
+        f_drive, f_brake = max(need, 0.0), max(-need, 0.0)
+        throttle = min(f_drive / drive_max, 1.0) if drive_max > 0 else 0.0
+        brake = min(f_brake / mp.brake_force, 1.0)
+        delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
+        ay = v * yaw_rate
+        rpm = max(mp.ratios[gear] * v / mp.wheel_radius, mp.omega_idle) * 60.0 / (2.0 * math.pi)
+        f_aero = mp.aero * v * v
+        f_roll = mp.rolling * mp.mass * 9.80665 * math.cos(road.grade)
+        f_grade = mp.mass * 9.80665 * math.sin(road.grade)
+        return (x, y, r.z, r.yaw, v, 0.0, yaw_rate, a, ay, throttle, brake, delta / mp.max_steer, delta, gear + 1,
+                rpm, f_drive, f_brake, f_aero, f_roll, f_grade, mp.mass * ay * mp.lr / mp.wheelbase,
+                mp.mass * ay * mp.lf / mp.wheelbase)
+
+    def _write_outputs(self, wall: float, failure: str | None) -> dict[str, Any]:
+        from vdm_traffic.recording import atomic_write
+        import pyarrow.parquet as pq
+
+        table = self.recorder.table()
+        atomic_write(self.out_dir / "trajectory.parquet", lambda tmp: pq.write_table(table, tmp))
+        if self.scn.spec.output.fcd:
+            write_fcd(self.out_dir / "fcd.xml", self.recorder.rows,
+                      {r.id: r.mp.cog_to_front for r in self.runs}, {r.id: r.ego.vehicle.length for r in self.runs})
+        cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in TRAJECTORY_COLUMNS}
+        egos = {}
+        for run in self.runs:
+            mine = cols["ego"] == run.id
+            per = {name: values[mine] for name, values in cols.items()}
+            m = basic_metrics(per, self.dt)
+            egos[run.id] = {
+                "end_reason": run.end_reason, "depart_time": run.depart_time, "end_time": finite(run.end_time),
+                "vehicle": run.ego.vehicle.name, "collisions": len(run.collisions), "teleports": run.teleports,
+                "collision_events": run.collisions, **{k: finite(v) for k, v in m.items()},
+            }
+        summary = {
+            "scenario": str(self.scn.path),
+            "mode": self.cfg.mode,
+            "config_hash": self.scn.config_hash(),
+            "config": self.scn.resolved,
+            "versions": _versions(getattr(self, "sumo_version", None)),
+            "seed": self.scn.spec.sumo.seed,
+            "step_length": self.dt,
+            "begin": self.scn.begin,
+            "steps": self.steps,
+            "wall_time_s": round(wall, 3),
+            "failure": failure,
+            "egos": egos,
+            "events": self.events,
+        }
+        write_json(summary, self.out_dir / "summary.json")
+        return summary
+
+
+def _versions(sumo_version: str | None) -> dict[str, str | None]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    def pkg(name: str) -> str | None:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return None
+
+    return {"vdm_traffic": __version__, "sumo": sumo_version, "libsumo": pkg("libsumo"),
+            "eclipse_sumo": pkg("eclipse-sumo"), "python": platform.python_version(), "numpy": np.__version__}
+

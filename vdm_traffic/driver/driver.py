@@ -1,0 +1,141 @@
+"""The driver: turns SUMO's intention into throttle, brake and steering.
+
+Composition (no class tree): longitudinal speed tracking (inverse model + PI,
+`longitudinal.py`) + lateral path tracking on the lane centrelines (Stanley with
+understeer-aware feedforward, `lateral.py`) + lane changes with a smooth lateral offset
+profile + actuator rate limits + an optional reaction delay.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import NamedTuple
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from vdm_traffic.driver.lateral import LateralGains, lateral_command
+from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
+from vdm_traffic.driver.path import LanePath
+from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
+
+
+class DriverConfig(BaseModel):
+    """Driver model settings (scenario `[driver]` table); the defaults drive well."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    mode: str = Field("dynamic", pattern="^(dynamic|kinematic)$",
+                      description="dynamic: the vehicle model drives the ego; kinematic: SUMO drives it")
+    control_period: float = Field(0.05, gt=0, le=1.0, description="driver update period inside a SUMO step, s")
+    max_substep: float = Field(0.01, gt=0, le=0.05, description="vehicle-model substep, s")
+    reaction_delay: float = Field(0.0, ge=0, le=2.0, description="delay between decision and actuation, s")
+    steer_rate: float = Field(1.2, gt=0, description="max |d steer/dt|, normalised steer per s")
+    throttle_rate: float = Field(5.0, gt=0, description="max |d throttle/dt|, 1/s")
+    brake_rate: float = Field(8.0, gt=0, description="max |d brake/dt|, 1/s")
+    preview_time: float = Field(0.25, ge=0, le=2.0, description="curvature feedforward preview, s")
+    lane_change_time: float = Field(3.0, gt=0.5, le=10.0, description="duration of a lane change at speed, s")
+    lane_change_min_length: float = Field(15.0, gt=0, description="shortest lane change, m (it progresses with distance)")
+    lane_change_min_speed: float = Field(3.0, ge=0, description="no discretionary lane change below this speed, m/s")
+    lane_change_cooldown: float = Field(3.0, ge=0, description="minimum time between lane changes, s")
+    lane_change_confirm: float = Field(0.5, ge=0, description="a non-urgent lane-change wish must last this long, s")
+    longitudinal: LongitudinalGains = LongitudinalGains(kp=0.5, ki=0.3)
+    lateral: LateralGains = LateralGains()
+
+
+class LaneChange(NamedTuple):
+    """A lane change progresses with distance along the target lane's path (none at standstill)."""
+
+    start_s: float  # m, front bumper's arc length on the target path when it began
+    length: float  # m
+    initial_offset: float  # m, offset from the target lane centre when it began
+
+    def done(self, s: float) -> bool:
+        return s >= self.start_s + self.length
+
+
+class DriverMemory(NamedTuple):
+    """What the driver carries from one control period to the next."""
+
+    lon_integral: float = 0.0
+    lat_integral: float = 0.0
+    throttle: float = 0.0
+    brake: float = 0.0
+    steer: float = 0.0
+    hint: int | None = None  # path segment of the last projection
+    s: float = 0.0  # m, front bumper's arc length on the path at the last projection
+    lane_change: LaneChange | None = None
+    last_lane_change_end: float = -math.inf
+    wish: int = 0  # SUMO's lane-change wish: +1 left, -1 right, 0 none
+    wish_since: float = math.inf  # s, since when that wish holds
+
+
+def lane_change_offset(lc: LaneChange | None, s: float) -> float:
+    """Reference offset from the target lane centre at arc length s: quintic smoothstep to 0."""
+    if lc is None:
+        return 0.0
+    u = min(max((s - lc.start_s) / lc.length, 0.0), 1.0)
+    return lc.initial_offset * (1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u))
+
+
+def understeer_gradient(mp: ModelParams) -> float:
+    """K = m/L (l_r/C_f - l_f/C_r) [rad/(m/s^2)] of the linear model: the driver knows its car."""
+    return mp.mass / mp.wheelbase * (mp.lr / mp.c_front - mp.lf / mp.c_rear)
+
+
+def _rate_limit(previous: float, wanted: float, rate: float, dt: float) -> float:
+    step = rate * dt
+    return previous + max(-step, min(step, wanted - previous))
+
+
+class Actuation(NamedTuple):
+    controls: Controls
+    memory: DriverMemory
+    offset: float  # m, front-bumper offset from the reference (lane centre or lane-change profile)
+
+
+def drive(
+    t: float,
+    state: VehicleState,
+    v_target: float,
+    time_to_target: float,
+    path: LanePath,
+    memory: DriverMemory,
+    mp: ModelParams,
+    road: Road,
+    cfg: DriverConfig,
+    k_us: float,
+    dt: float,
+    delay_line: deque | None = None,
+) -> Actuation:
+    """One control period: controls to apply from t for dt seconds (about cfg.control_period),
+    to reach speed v_target [m/s] in time_to_target [s] and track `path`."""
+    # where the front bumper (the point SUMO measures) is relative to the reference path
+    c, s = math.cos(state.yaw), math.sin(state.yaw)
+    fx, fy = state.x + mp.cog_to_front * c, state.y + mp.cog_to_front * s
+    proj = path.project(fx, fy, memory.hint)
+    offset = proj.offset - lane_change_offset(memory.lane_change, proj.s)
+    heading_error = math.remainder(state.yaw - path.heading(proj.s), 2.0 * math.pi)
+    kappa = path.curvature(proj.s + state.vx * cfg.preview_time)
+
+    lat = lateral_command(offset, heading_error, kappa, state.vx, state.yaw_rate, memory.lat_integral, dt, mp,
+                          cfg.lateral, k_us, mp.cog_to_front)
+    accel = (v_target - state.vx) / max(time_to_target, dt)
+    lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
+                               cfg.longitudinal)
+    wanted = Controls(lon.throttle, lon.brake, lat.steer)
+    if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
+        delay_line.append(wanted)
+        wanted = delay_line.popleft()
+    throttle = _rate_limit(memory.throttle, wanted.throttle, cfg.throttle_rate, dt)
+    brake = _rate_limit(memory.brake, wanted.brake, cfg.brake_rate, dt)
+    steer = _rate_limit(memory.steer, wanted.steer, cfg.steer_rate, dt)
+    # no integral action while the reference itself moves (lane change): it would wind up
+    lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
+    new_memory = memory._replace(lon_integral=lon.integral, lat_integral=lat_integral, throttle=throttle,
+                                 brake=brake, steer=steer, hint=proj.segment, s=proj.s)
+    return Actuation(Controls(throttle, brake, steer), new_memory, offset)
+
+
+def delay_line_for(cfg: DriverConfig) -> deque | None:
+    n = round(cfg.reaction_delay / cfg.control_period)
+    return deque([Controls(0.0, 0.0, 0.0)] * n) if n > 0 else None

@@ -1,0 +1,167 @@
+"""Reference paths through consecutive lane centrelines, and projection onto them.
+
+A `LanePath` is one polyline through the lanes ahead of the ego (junction-internal lanes
+included), with the arc length s along it. Headings and curvatures are taken over short
+chords (+-`chord` m), so polyline corners do not reach the controller as steps.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from typing import NamedTuple, Protocol, Sequence
+
+
+class LaneNetwork(Protocol):
+    """What the path planner needs from SUMO (see `sumo.adapter.Sumo`)."""
+
+    def lane_shape(self, lane: str) -> tuple[tuple[float, float], ...]: ...
+    def lane_links(self, lane: str) -> tuple[tuple[str, str], ...]: ...
+    def lane_edge(self, lane: str) -> str: ...
+
+
+class Projection(NamedTuple):
+    s: float  # m along the path
+    offset: float  # m, + = left of the path
+    segment: int  # index of the nearest segment (a hint for the next projection)
+
+
+class LanePath:
+    """Polyline through `lanes` (in driving order); points in the network frame (m)."""
+
+    def __init__(self, lanes: Sequence[str], points: Sequence[tuple[float, float]], lane_starts: Sequence[float],
+                 chord: float = 2.0) -> None:
+        pts = [points[0]]
+        for p in points[1:]:
+            if math.hypot(p[0] - pts[-1][0], p[1] - pts[-1][1]) > 1e-6:
+                pts.append(p)
+        if len(pts) < 2:
+            raise ValueError(f"path through {list(lanes)} has no length")
+        self.lanes = tuple(lanes)
+        self.lane_starts = tuple(lane_starts)  # s at which each lane begins
+        self.xs = [p[0] for p in pts]
+        self.ys = [p[1] for p in pts]
+        self.s = [0.0]
+        for i in range(1, len(pts)):
+            self.s.append(self.s[-1] + math.hypot(self.xs[i] - self.xs[i - 1], self.ys[i] - self.ys[i - 1]))
+        self.length = self.s[-1]
+        self.chord = chord
+
+    def point(self, s: float) -> tuple[float, float]:
+        """Point at arc length s (clamped to the path; extrapolated linearly past the ends)."""
+        i = min(max(bisect_right(self.s, s) - 1, 0), len(self.s) - 2)
+        ds = self.s[i + 1] - self.s[i]
+        f = (s - self.s[i]) / ds
+        return self.xs[i] + f * (self.xs[i + 1] - self.xs[i]), self.ys[i] + f * (self.ys[i + 1] - self.ys[i])
+
+    def heading(self, s: float) -> float:
+        """Direction of the chord from s - chord to s + chord [rad, CCW from +x]."""
+        x0, y0 = self.point(s - self.chord)
+        x1, y1 = self.point(s + self.chord)
+        return math.atan2(y1 - y0, x1 - x0)
+
+    def curvature(self, s: float, span: float = 4.0) -> float:
+        """Heading change per metre over +-span [1/m, + = left turn]."""
+        d = math.remainder(self.heading(s + span) - self.heading(s - span), 2.0 * math.pi)
+        return d / (2.0 * span)
+
+    def project(self, x: float, y: float, hint: int | None = None) -> Projection:
+        """Nearest point of the path to (x, y); searches near `hint` when given."""
+        n = len(self.xs) - 1
+        if hint is None:
+            lo, hi = 0, n
+        else:
+            lo, hi = max(hint - 3, 0), min(hint + 12, n)
+        best = (math.inf, 0, 0.0, 0.0)
+        xs, ys = self.xs, self.ys
+        for i in range(lo, hi):
+            ax, ay = xs[i], ys[i]
+            dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
+            seg2 = dx * dx + dy * dy
+            t = ((x - ax) * dx + (y - ay) * dy) / seg2
+            t = 0.0 if t < 0.0 and i > 0 else (1.0 if t > 1.0 and i < n - 1 else t)
+            px, py = ax + t * dx, ay + t * dy
+            d2 = (x - px) ** 2 + (y - py) ** 2
+            if d2 < best[0]:
+                cross = dx * (y - ay) - dy * (x - ax)
+                best = (d2, i, t, math.copysign(math.sqrt(d2), cross))
+        _, i, t, offset = best
+        return Projection(self.s[i] + t * (self.s[i + 1] - self.s[i]), offset, i)
+
+    def lane_at(self, s: float) -> str:
+        return self.lanes[max(bisect_right(self.lane_starts, s) - 1, 0)]
+
+
+def plan_lanes(net: LaneNetwork, start_lane: str, route: Sequence[str], route_index: int,
+               min_length: float) -> list[str]:
+    """Lanes from `start_lane` along the route (internal lanes included) covering >= min_length m.
+
+    Stops early at the route's end or where `start_lane`'s continuation does not reach the
+    next route edge (the lane-change model will ask for a change before that point).
+    """
+    lanes = [start_lane]
+    length = _shape_length(net.lane_shape(start_lane))
+    edge_index = _edge_index(route, net.lane_edge(start_lane), route_index)
+    current = start_lane
+    while length < min_length:
+        if current.startswith(":"):  # inside a junction: an internal lane has one way out
+            links = net.lane_links(current)
+            if not links:
+                break
+            nxt, via = links[0]
+            chain = _through_junction(net, via, nxt)
+        else:
+            if edge_index + 1 >= len(route):
+                break
+            target_edge = route[edge_index + 1]
+            options = [(to, via) for to, via in net.lane_links(current) if net.lane_edge(to) == target_edge]
+            if not options:
+                break
+            nxt, via = options[0]
+            chain = _through_junction(net, via, nxt)
+        for lane in chain:
+            lanes.append(lane)
+            length += _shape_length(net.lane_shape(lane))
+        current = chain[-1]
+        if not current.startswith(":"):
+            edge_index = _edge_index(route, net.lane_edge(current), edge_index)
+    return lanes
+
+
+def _through_junction(net: LaneNetwork, via: str, target: str) -> list[str]:
+    """The internal lanes from `via` to `target` (a left turn may cross an internal junction:
+    its first internal lane links to the target through a second one), then `target`."""
+    chain: list[str] = []
+    while via and via not in chain and len(chain) < 8:
+        chain.append(via)
+        links = net.lane_links(via)
+        via = links[0][1] if links and links[0][0] == target else ""
+    return chain + [target]
+
+
+def build_path(net: LaneNetwork, lanes: Sequence[str], chord: float = 2.0) -> LanePath:
+    points: list[tuple[float, float]] = []
+    starts: list[float] = []
+    s = 0.0
+    for lane in lanes:
+        shape = net.lane_shape(lane)
+        if points:
+            s += math.hypot(shape[0][0] - points[-1][0], shape[0][1] - points[-1][1])
+        starts.append(s)
+        s += _shape_length(shape)
+        points.extend(shape)
+    return LanePath(lanes, points, starts, chord)
+
+
+def _shape_length(shape: Sequence[tuple[float, float]]) -> float:
+    return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(shape, shape[1:]))
+
+
+def _edge_index(route: Sequence[str], edge: str, start: int) -> int:
+    """Index of `edge` in the route at or after `start` (internal edges keep `start`)."""
+    if edge.startswith(":"):
+        return start
+    for i in range(max(start, 0), len(route)):
+        if route[i] == edge:
+            return i
+    return start

@@ -1,0 +1,69 @@
+"""Metrics of one ego's recording (columns of `recording.TRAJECTORY_COLUMNS`).
+
+A metric that cannot be computed is None (never a made-up 0).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+SETTLE_TIME = 2.0  # s after departure excluded from tracking metrics (initial transient)
+SATURATED = 0.99  # pedal position treated as "the vehicle cannot follow"
+
+
+def _rms(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(x * x))) if x.size else None
+
+
+def _max_abs(x: np.ndarray) -> float | None:
+    return float(np.max(np.abs(x))) if x.size else None
+
+
+def lane_keeping_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Rows where lane-centre deviation is meaningful: on a normal lane, not in a lane change, settled."""
+    t = cols["t"]
+    lanes = cols["lane"]
+    on_lane = np.array([bool(lane) for lane in lanes], dtype=bool)
+    settled = t >= t[0] + SETTLE_TIME if t.size else np.zeros(0, bool)
+    return on_lane & ~cols["in_junction"].astype(bool) & ~cols["lane_change"].astype(bool) & settled & np.isfinite(
+        cols["lateral_offset"])
+
+
+def speed_tracking_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Rows where the vehicle can physically follow SUMO's wanted speed (pedals not saturated)."""
+    t = cols["t"]
+    settled = t >= t[0] + SETTLE_TIME if t.size else np.zeros(0, bool)
+    return (settled & np.isfinite(cols["v_desired"]) & (cols["throttle"] < SATURATED) & (cols["brake"] < SATURATED))
+
+
+def basic_metrics(cols: Mapping[str, np.ndarray], step_length: float) -> dict[str, Any]:
+    """The summary.json figures for one ego."""
+    t = cols["t"]
+    if t.size == 0:
+        return {"lateral_offset_rms_m": None, "lateral_offset_max_m": None, "speed_error_rms_mps": None,
+                "travel_time_s": None, "distance_m": None}
+    lane = lane_keeping_mask(cols)
+    offsets = cols["lateral_offset"][lane]
+    track = speed_tracking_mask(cols)
+    speed_err = (cols["vx"] - cols["v_desired"])[track]
+    dist = float(np.sum(np.hypot(np.diff(cols["x"]), np.diff(cols["y"])))) if t.size > 1 else 0.0
+    return {
+        "lateral_offset_rms_m": _rms(offsets),
+        "lateral_offset_max_m": _max_abs(offsets),
+        "speed_error_rms_mps": _rms(speed_err),
+        "speed_error_max_mps": _max_abs(speed_err),
+        "travel_time_s": float(t[-1] - t[0]),
+        "distance_m": dist,
+        "mean_speed_mps": dist / float(t[-1] - t[0]) if t[-1] > t[0] else None,
+        "rows": int(t.size),
+    }
+
+
+def finite(value: Any) -> Any:
+    """JSON-safe: NaN/inf become None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

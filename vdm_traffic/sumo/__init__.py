@@ -1,0 +1,1 @@
+"""SUMO bridge: `adapter` is the only module that imports libsumo / traci."""

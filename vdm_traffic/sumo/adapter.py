@@ -1,0 +1,280 @@
+"""The only module that talks to SUMO (libsumo in-process, or the socket TraCI client for sumo-gui).
+
+Everything SUMO-specific stays here: camelCase calls, degrees, SUMO's angle convention,
+the keepRoute bits, lane-change state bits, caching of the (static) network geometry.
+Callers work in the model's frame: positions in the network frame (m), yaw in rad
+counter-clockwise from +x, slopes in rad.
+
+SUMO facts this relies on (libsumo 1.28, checked by experiment, see docs/cosim.md):
+- a vehicle's position is its front-bumper centre; its angle is degrees clockwise from north;
+- moveToXY acts for one step; keepRoute=3 (map onto the route, keep the exact position)
+  keeps the route and maps onto junction-internal lanes;
+- setPreviousSpeed after simulationStep makes the ego's speed and acceleration what the
+  other vehicles see next step (moveToXY alone infers a speed capped at the lane limit);
+- getSpeedWithoutTraCI is the speed the car-following model wants next step;
+- libsumo is one SUMO per process.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, NamedTuple, Sequence
+
+os.environ.setdefault("LIBSUMO_AS_TRACI", "quiet")  # libsumo's import-time pyarrow version chatter
+
+import libsumo  # noqa: E402
+import sumo as _sumo_pkg  # noqa: E402
+
+from vdm_traffic.sumo.convert import sumo_angle, yaw_from_sumo_angle  # noqa: E402
+
+KEEP_ROUTE_EXACT = 3  # moveToXY: bit 0 = stay on the route's edges, bit 1 = keep the exact x, y
+SPEED_MODE_CAR_FOLLOWING = 31  # safe speed, accel/decel limits, right of way, red lights: the intention
+LANE_CHANGE_MODE_WISH_ONLY = 0  # SUMO changes no lane itself; its model still computes its wish
+LCA_LEFT, LCA_RIGHT = 2, 4
+LCA_BLOCKED = 512 | 1024 | 2048 | 4096 | 8192 | 16384  # blocked by leader/follower, overlapping, no space
+LCA_URGENT = 256
+LCA_STRATEGIC = 8
+INVALID = -2**30  # libsumo's "no value" for positions
+
+
+class SumoError(Exception):
+    """SUMO refused or failed an operation during a run (mapping failure, unknown vehicle, ...)."""
+
+
+def sumo_binary(gui: bool = False) -> str:
+    """Path of the sumo / sumo-gui binary shipped by the eclipse-sumo wheel."""
+    return str(Path(_sumo_pkg.SUMO_HOME) / "bin" / ("sumo-gui" if gui else "sumo"))
+
+
+class EgoReading(NamedTuple):
+    """What SUMO says about one vehicle after a step (model frame and units)."""
+
+    x_front: float  # m, front-bumper centre
+    y_front: float
+    z: float  # m
+    yaw: float  # rad, CCW from +x
+    speed: float  # m/s
+    acceleration: float  # m/s^2 (meaningful only when SUMO drives)
+    lane: str  # '' when off the road network
+    lane_index: int
+    edge: str
+    lane_pos: float  # m along the lane, front bumper
+    lateral_offset: float  # m, front bumper from the lane centre, + left
+    slope: float  # rad, + uphill
+    v_desired: float  # m/s, the car-following model's speed for the next step
+    leader: str  # '' when none
+    gap: float  # m, nan when no leader
+    leader_speed: float  # m/s, nan when no leader
+    wants_left: bool
+    wants_right: bool
+    lc_urgent: bool
+    lc_strategic: bool  # the wish serves the route (not speed gain, keep-right or cooperation)
+    route_index: int
+
+
+class Collision(NamedTuple):
+    collider: str
+    victim: str
+    kind: str
+    lane: str
+
+
+class StepEvents(NamedTuple):
+    departed: tuple[str, ...]
+    arrived: tuple[str, ...]
+    teleported: tuple[str, ...]
+    collisions: tuple[Collision, ...]
+
+
+class Sumo:
+    """One SUMO simulation. Start it with the command-line arguments for `sumo` (without the binary)."""
+
+    def __init__(self, args: Sequence[str], gui: bool = False, label: str = "vdm") -> None:
+        if gui:
+            import traci  # the socket client, only for watching in sumo-gui
+
+            self._sim: Any = traci
+            traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end"], label=label)
+        else:
+            self._sim = libsumo
+            try:
+                libsumo.start([sumo_binary(), *args])
+            except libsumo.TraCIException as err:
+                raise SumoError(f"SUMO did not start: {err}") from None
+        self._v = self._sim.vehicle
+        self._lane = self._sim.lane
+        self._error = self._sim.TraCIException
+        self._shapes: dict[str, tuple[tuple[float, float], ...]] = {}
+        self._links: dict[str, tuple[tuple[str, str], ...]] = {}
+        self._lane_edge: dict[str, str] = {}
+        self._lane_width: dict[str, float] = {}
+        self._lane_count: dict[str, int] = {}
+        self._seen_collisions: set[tuple[str, str]] = set()
+        self._open = True
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            try:
+                self._sim.close()
+            except Exception:  # noqa: BLE001 - closing a crashed SUMO must not mask the real error
+                pass
+
+    def __enter__(self) -> "Sumo":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def time(self) -> float:
+        return self._sim.simulation.getTime()
+
+    def step(self) -> StepEvents:
+        """Advance one step; report who departed, arrived, started a teleport, and new collisions."""
+        sim = self._sim.simulation
+        try:
+            self._sim.simulationStep()
+        except self._error as err:
+            raise SumoError(f"SUMO step failed: {err}") from None
+        collisions = []
+        for c in sim.getCollisions():  # SUMO repeats a collision record every step: report it once
+            key = (c.collider, c.victim)
+            if key not in self._seen_collisions:
+                self._seen_collisions.add(key)
+                collisions.append(Collision(c.collider, c.victim, c.type, c.lane))
+        return StepEvents(tuple(sim.getDepartedIDList()), tuple(sim.getArrivedIDList()),
+                          tuple(sim.getStartingTeleportIDList()), tuple(collisions))
+
+    def vehicle_count(self) -> int:
+        return self._v.getIDCount()
+
+    def vehicle_ids(self) -> tuple[str, ...]:
+        return tuple(self._v.getIDList())
+
+    def exists(self, veh: str) -> bool:
+        return veh in self._v.getIDList()
+
+    def min_expected(self) -> int:
+        """Vehicles still to come or running (0 = the demand is exhausted)."""
+        return self._sim.simulation.getMinExpectedNumber()
+
+    # -- ego setup -----------------------------------------------------------------------
+    def add_vehicle(self, veh: str, edges: Sequence[str], depart: float, type_id: str,
+                    depart_lane: str = "best", depart_speed: str = "max") -> None:
+        route_id = f"vdm_route_{veh}"
+        try:
+            self._sim.route.add(route_id, list(edges))
+            self._v.add(veh, route_id, typeID=type_id, depart=f"{depart:.3f}", departLane=depart_lane,
+                        departSpeed=depart_speed)
+        except self._error as err:
+            raise SumoError(f"cannot insert ego {veh!r}: {err}") from None
+
+    def ego_type(self, type_id: str, length: float, width: float, base: str = "DEFAULT_VEHTYPE") -> str:
+        """A vehicle type for an inserted ego: SUMO defaults, our dimensions, no driver imperfection."""
+        vt = self._sim.vehicletype
+        if type_id not in vt.getIDList():
+            vt.copy(base, type_id)
+            vt.setLength(type_id, length)
+            vt.setWidth(type_id, width)
+            vt.setImperfection(type_id, 0.0)
+            vt.setSpeedFactor(type_id, 1.0)
+            vt.setParameter(type_id, "speedDev", "0")
+        return type_id
+
+    def route_is_valid(self, veh: str) -> bool:
+        return bool(self._v.isRouteValid(veh))
+
+    def take_control(self, veh: str, length: float, width: float) -> None:
+        """SUMO keeps computing the ego's intention but no longer moves it or changes its lane."""
+        self._v.setLength(veh, length)
+        self._v.setWidth(veh, width)
+        self._v.setSpeedMode(veh, SPEED_MODE_CAR_FOLLOWING)
+        self._v.setLaneChangeMode(veh, LANE_CHANGE_MODE_WISH_ONLY)
+
+    # -- per-step reads --------------------------------------------------------------------
+    def read(self, veh: str, leader_range: float = 250.0) -> EgoReading:
+        v = self._v
+        x, y, z = v.getPosition3D(veh)
+        lane = v.getLaneID(veh)
+        leader = v.getLeader(veh, leader_range)
+        if leader and leader[0]:
+            leader_id, gap = leader[0], float(leader[1])
+            leader_speed = v.getSpeed(leader_id)
+        else:
+            leader_id, gap, leader_speed = "", math.nan, math.nan
+        if lane:
+            left = v.getLaneChangeState(veh, 1)[0]
+            right = v.getLaneChangeState(veh, -1)[0]
+        else:
+            left = right = 0
+        wants_left = bool(left & LCA_LEFT) and not left & LCA_BLOCKED
+        wants_right = bool(right & LCA_RIGHT) and not right & LCA_BLOCKED
+        return EgoReading(
+            x, y, z, yaw_from_sumo_angle(v.getAngle(veh)), v.getSpeed(veh), v.getAcceleration(veh),
+            lane, v.getLaneIndex(veh) if lane else -1, v.getRoadID(veh),
+            v.getLanePosition(veh) if lane else math.nan,
+            v.getLateralLanePosition(veh) if lane else math.nan,
+            math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
+            wants_left, wants_right, bool((left | right) & LCA_URGENT), bool((left | right) & LCA_STRATEGIC),
+            v.getRouteIndex(veh),
+        )
+
+    def route(self, veh: str) -> tuple[str, ...]:
+        return tuple(self._v.getRoute(veh))
+
+    # -- per-step writes -------------------------------------------------------------------
+    def move(self, veh: str, x_front: float, y_front: float, yaw: float) -> None:
+        """Place the vehicle's front bumper at (x, y) with heading yaw for the next step."""
+        try:
+            self._v.moveToXY(veh, "", -1, x_front, y_front, sumo_angle(yaw), KEEP_ROUTE_EXACT, 100.0)
+        except self._error as err:
+            raise SumoError(f"moveToXY of {veh!r} failed: {err}") from None
+
+    def publish_speed(self, veh: str, speed: float, acceleration: float) -> None:
+        """Call after the step: the speed and acceleration the others see next step."""
+        self._v.setPreviousSpeed(veh, speed, acceleration)
+
+    def remove(self, veh: str) -> None:
+        try:
+            self._v.remove(veh)
+        except self._error:
+            pass
+
+    # -- static network geometry (cached: the network does not change during a run) --------
+    def lane_shape(self, lane: str) -> tuple[tuple[float, float], ...]:
+        shape = self._shapes.get(lane)
+        if shape is None:
+            shape = self._shapes[lane] = tuple((float(p[0]), float(p[1])) for p in self._lane.getShape(lane))
+        return shape
+
+    def lane_links(self, lane: str) -> tuple[tuple[str, str], ...]:
+        """(next lane, internal via lane or '') for each link leaving `lane`."""
+        links = self._links.get(lane)
+        if links is None:
+            links = self._links[lane] = tuple((str(link[0]), str(link[4])) for link in self._lane.getLinks(lane))
+        return links
+
+    def lane_edge(self, lane: str) -> str:
+        edge = self._lane_edge.get(lane)
+        if edge is None:
+            edge = self._lane_edge[lane] = self._lane.getEdgeID(lane)
+        return edge
+
+    def lane_width(self, lane: str) -> float:
+        width = self._lane_width.get(lane)
+        if width is None:
+            width = self._lane_width[lane] = self._lane.getWidth(lane)
+        return width
+
+    def edge_lane_count(self, edge: str) -> int:
+        n = self._lane_count.get(edge)
+        if n is None:
+            n = self._lane_count[edge] = self._sim.edge.getLaneNumber(edge)
+        return n
+
+    def version(self) -> str:
+        return str(self._sim.getVersion()[1])
