@@ -44,6 +44,25 @@ PATH_AHEAD_MIN = 120.0  # m
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
 
 
+def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float) -> float:
+    """The speed to reach one step from now, from SUMO's wanted speed.
+
+    SUMO computed `v_wanted` (getSpeedWithoutTraCI) during the last step from the state it had
+    then (speed `v_then`): Krauss-style, v_wanted = clip(v_free, v_then - decel dt, v_then + accel dt).
+    Where it is inside that band it is an absolute target (speed limit, safe speed behind a
+    leader) and is followed as such; where it sits at a bound SUMO is accelerating or braking
+    as hard as it allows, and that rate is applied from the present speed. (Taking the value
+    as the next target everywhere halves every braking; taking its rate everywhere
+    oscillates at speed limits.)
+    """
+    band = 1e-3
+    if v_wanted >= v_then + accel * dt - band:
+        return v_now + (v_wanted - v_then)
+    if v_wanted <= v_then - decel * dt + band:
+        return max(v_now + (v_wanted - v_then), 0.0)
+    return v_wanted
+
+
 @dataclass
 class EgoRun:
     """Loop bookkeeping of one ego (physics state is the immutable `state`)."""
@@ -64,6 +83,8 @@ class EgoRun:
     grade: float = 0.0
     published_speed: float = math.nan  # m/s, the ego speed SUMO has now
     speed_in_last_step: float = math.nan  # m/s, the ego speed SUMO planned the last step with
+    cf_accel: float = 2.6  # m/s^2, the car-following model's acceleration and deceleration limits
+    cf_decel: float = 4.5
     prev_yaw: float | None = None
     delay_line: Any = None
     collisions: list[dict[str, Any]] = field(default_factory=list)
@@ -166,7 +187,13 @@ class CoSimulation:
 
     # -- per step -------------------------------------------------------------------------
     def _before_step(self, sumo: Sumo, run: EgoRun, t: float) -> None:
-        r = sumo.read(run.id)
+        try:
+            r = sumo.read(run.id)
+        except SumoError:
+            if sumo.exists(run.id):
+                raise
+            _end(run, "removed", t)  # by SUMO or another client, with no event we know of
+            return
         if self.dynamic and self._arrived(sumo, run, r):
             self._record(run, r, t)
             sumo.remove(run.id)
@@ -203,11 +230,7 @@ class CoSimulation:
             if run is not None and run.status == "active":
                 _end(run, "arrived", t)
         for run in self.runs:
-            if run.status != "active":
-                continue
-            if not sumo.exists(run.id):
-                _end(run, "removed", t)
-            elif self.dynamic:
+            if run.status == "active" and self.dynamic:
                 sumo.publish_speed(run.id, run.state.vx, run.forces.ax)
                 run.speed_in_last_step, run.published_speed = run.published_speed, run.state.vx
 
@@ -220,20 +243,22 @@ class CoSimulation:
         run.grade = self._clamp_grade(r.slope)
         if self.dynamic:
             sumo.take_control(run.id, run.ego.vehicle.length, run.ego.vehicle.width)
+            run.cf_accel, run.cf_decel = sumo.accel_limits(run.id)
             run.forces = derivatives(run.state, run.controls, run.mp, self._road(run, r.edge))[1]
             run.delay_line = delay_line_for(self.cfg)
             sumo.publish_speed(run.id, r.speed, 0.0)
             run.speed_in_last_step = run.published_speed = r.speed
 
     def _arrived(self, sumo: Sumo, run: EgoRun, r: EgoReading) -> bool:
-        """The front bumper is at the end of the route (SUMO never ends a moved vehicle's trip)."""
+        """The front bumper reaches the end of the route within the next step (SUMO never ends a
+        moved vehicle's trip: the ego is removed here and its last row is the one before the end)."""
         path = run.path
         if r.route_index < len(run.route) - 1 or path is None or sumo.lane_edge(path.lanes[-1]) != run.route[-1]:
             return False
-        s = run.state
-        front = front_from_cog(s.x, s.y, s.yaw, run.mp.cog_to_front)
+        st = run.state
+        front = front_from_cog(st.x, st.y, st.yaw, run.mp.cog_to_front)
         remaining = path.length - path.project(*front, run.memory.hint).s
-        return remaining <= max(ARRIVAL_MARGIN, s.vx * self.dt)
+        return remaining <= ARRIVAL_MARGIN + st.vx * self.dt  # the next step would pass the end
 
     def _road(self, run: EgoRun, edge: str) -> Road:
         road = self.scn.spec.road
@@ -250,12 +275,8 @@ class CoSimulation:
         run.grade += (self._clamp_grade(r.slope) - run.grade) * (min(dt / tau, 1.0) if tau > 0 else 1.0)
         road = self._road(run, r.edge)
         self._update_path(sumo, run, r, t)
-        # SUMO computed getSpeedWithoutTraCI in the last step from the state it had then (speed
-        # `speed_in_last_step`): it is the speed it wanted for now. Its wanted acceleration applies
-        # from the true present speed over the next step (using the value as next step's target
-        # instead would lag one step and halve every braking).
-        wanted_accel = (r.v_desired - run.speed_in_last_step) / dt
-        v_target = max(run.state.vx + wanted_accel * dt, 0.0)
+        v_target = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
+                                     run.cf_decel, dt)
         n = max(1, math.ceil(dt / cfg.control_period - 1e-9))
         h = dt / n
         state, memory = run.state, run.memory

@@ -26,10 +26,10 @@ class DriverConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
     mode: str = Field("dynamic", pattern="^(dynamic|kinematic)$",
                       description="dynamic: the vehicle model drives the ego; kinematic: SUMO drives it")
-    control_period: float = Field(0.05, gt=0, le=1.0, description="driver update period inside a SUMO step, s")
-    max_substep: float = Field(0.01, gt=0, le=0.05, description="vehicle-model substep, s")
+    control_period: float = Field(0.1, gt=0, le=1.0, description="longest driver update period (several per SUMO step if shorter than it), s")
+    max_substep: float = Field(0.02, gt=0, le=0.05, description="vehicle-model substep, s (0.02: transient yaw-rate error < 0.5 % vs the exact linear solution; 0.01: < 0.12 %)")
     reaction_delay: float = Field(0.0, ge=0, le=2.0, description="delay between decision and actuation, s")
-    steer_rate: float = Field(1.2, gt=0, description="max |d steer/dt|, normalised steer per s")
+    steer_rate: float = Field(2.0, gt=0, description="max |d steer/dt|, normalised steer per s (2.0 = 1.2 rad/s road wheel for the 0.6 rad presets, an automated driver; SUMO junctions have 5-6 m radius turns)")
     throttle_rate: float = Field(5.0, gt=0, description="max |d throttle/dt|, 1/s")
     brake_rate: float = Field(8.0, gt=0, description="max |d brake/dt|, 1/s")
     preview_time: float = Field(0.25, ge=0, le=2.0, description="curvature feedforward preview, s")

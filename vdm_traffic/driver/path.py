@@ -11,6 +11,11 @@ import math
 from bisect import bisect_right
 from typing import NamedTuple, Protocol, Sequence
 
+import numpy as np
+
+_GRID = 1.0  # m, spacing of the precomputed heading/curvature samples
+_CURVATURE_SPAN = 4.0  # m, curvature = heading change over +-span
+
 
 class LaneNetwork(Protocol):
     """What the path planner needs from SUMO (see `sumo.adapter.Sumo`)."""
@@ -46,6 +51,16 @@ class LanePath:
             self.s.append(self.s[-1] + math.hypot(self.xs[i] - self.xs[i - 1], self.ys[i] - self.ys[i - 1]))
         self.length = self.s[-1]
         self.chord = chord
+        # heading (unwrapped) and curvature on a 1 m grid: O(1) lookups in the control loop
+        n = int(self.length / _GRID) + 2
+        grid = np.arange(n) * _GRID
+        s_arr, x_arr, y_arr = np.asarray(self.s), np.asarray(self.xs), np.asarray(self.ys)
+        ahead, behind = _extrapolated(grid + chord, s_arr, x_arr, y_arr), _extrapolated(grid - chord, s_arr, x_arr, y_arr)
+        heading = np.unwrap(np.arctan2(ahead[1] - behind[1], ahead[0] - behind[0]))
+        k = int(round(_CURVATURE_SPAN / _GRID))
+        padded = np.concatenate([np.full(k, heading[0]), heading, np.full(k, heading[-1])])
+        self._heading = heading.tolist()
+        self._curvature = ((padded[2 * k:] - padded[:-2 * k]) / (2 * k * _GRID)).tolist()
 
     def point(self, s: float) -> tuple[float, float]:
         """Point at arc length s (clamped to the path; extrapolated linearly past the ends)."""
@@ -54,16 +69,19 @@ class LanePath:
         f = (s - self.s[i]) / ds
         return self.xs[i] + f * (self.xs[i + 1] - self.xs[i]), self.ys[i] + f * (self.ys[i + 1] - self.ys[i])
 
-    def heading(self, s: float) -> float:
-        """Direction of the chord from s - chord to s + chord [rad, CCW from +x]."""
-        x0, y0 = self.point(s - self.chord)
-        x1, y1 = self.point(s + self.chord)
-        return math.atan2(y1 - y0, x1 - x0)
+    def _grid(self, values: list[float], s: float) -> float:
+        g = s / _GRID
+        i = min(max(int(g), 0), len(values) - 2)
+        f = min(max(g - i, 0.0), 1.0)
+        return values[i] + f * (values[i + 1] - values[i])
 
-    def curvature(self, s: float, span: float = 4.0) -> float:
-        """Heading change per metre over +-span [1/m, + = left turn]."""
-        d = math.remainder(self.heading(s + span) - self.heading(s - span), 2.0 * math.pi)
-        return d / (2.0 * span)
+    def heading(self, s: float) -> float:
+        """Direction of the chord from s - chord to s + chord [rad, CCW from +x, unwrapped along the path]."""
+        return self._grid(self._heading, s)
+
+    def curvature(self, s: float) -> float:
+        """Heading change per metre over +-4 m [1/m, + = left turn]."""
+        return self._grid(self._curvature, s)
 
     def project(self, x: float, y: float, hint: int | None = None) -> Projection:
         """Nearest point of the path to (x, y); searches near `hint` when given."""
@@ -90,6 +108,18 @@ class LanePath:
 
     def lane_at(self, s: float) -> str:
         return self.lanes[max(bisect_right(self.lane_starts, s) - 1, 0)]
+
+
+def _extrapolated(q: np.ndarray, s: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points at arc lengths q, linear past both ends (like `LanePath.point`)."""
+    xs, ys = np.interp(q, s, x), np.interp(q, s, y)
+    lo, hi = q < s[0], q > s[-1]
+    for mask, i0, i1, ref in ((lo, 0, 1, s[0]), (hi, -2, -1, s[-1])):
+        if mask.any():
+            ds = s[i1] - s[i0]
+            xs[mask] = x[i1 if ref == s[-1] else i0] + (q[mask] - ref) * (x[i1] - x[i0]) / ds
+            ys[mask] = y[i1 if ref == s[-1] else i0] + (q[mask] - ref) * (y[i1] - y[i0]) / ds
+    return xs, ys
 
 
 def plan_lanes(net: LaneNetwork, start_lane: str, route: Sequence[str], route_index: int,

@@ -198,7 +198,10 @@ class Sumo:
     # -- per-step reads --------------------------------------------------------------------
     def read(self, veh: str, leader_range: float = 250.0) -> EgoReading:
         v = self._v
-        x, y, z = v.getPosition3D(veh)
+        try:
+            x, y, z = v.getPosition3D(veh)
+        except self._error as err:
+            raise SumoError(f"cannot read {veh!r}: {err}") from None
         lane = v.getLaneID(veh)
         leader = v.getLeader(veh, leader_range)
         if leader and leader[0]:
@@ -223,6 +226,10 @@ class Sumo:
             v.getRouteIndex(veh),
         )
 
+    def accel_limits(self, veh: str) -> tuple[float, float]:
+        """(accel, decel) of the vehicle's car-following model, m/s^2 (both > 0)."""
+        return float(self._v.getAccel(veh)), float(self._v.getDecel(veh))
+
     def route(self, veh: str) -> tuple[str, ...]:
         return tuple(self._v.getRoute(veh))
 
@@ -236,7 +243,10 @@ class Sumo:
 
     def publish_speed(self, veh: str, speed: float, acceleration: float) -> None:
         """Call after the step: the speed and acceleration the others see next step."""
-        self._v.setPreviousSpeed(veh, speed, acceleration)
+        try:
+            self._v.setPreviousSpeed(veh, speed, acceleration)
+        except self._error:
+            pass  # the vehicle is gone: the next read reports it
 
     def remove(self, veh: str) -> None:
         try:
