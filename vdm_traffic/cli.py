@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import math
 import sys
 from vdm_traffic._toml import tomllib
@@ -123,13 +125,32 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
     return 0
 
 
-def _progress_bar(enabled: bool):
+@contextlib.contextmanager
+def _sumo_messages_to_log_only():
+    """SUMO prints its warnings to the process's stderr as well as to sumo.log: keep the console
+    for our progress and summary. Yields a stream on the real stderr."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    console = os.fdopen(os.dup(saved), "w", buffering=1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    os.close(devnull)
+    try:
+        yield console
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+        console.close()
+
+
+def _progress_bar(enabled: bool, stream):
     if not enabled:
         return None, lambda: None
     from tqdm import tqdm
 
     bar = tqdm(total=100.0, unit="%", bar_format="{l_bar}{bar}| {n:.0f}% sim [{elapsed}<{remaining}]",
-               file=sys.stderr, disable=None)
+               file=stream, disable=None)
 
     def update(done: float, total: float) -> None:
         bar.n = min(100.0, 100.0 * done / total)
@@ -158,14 +179,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{scn.path.stem}-{scn.spec.driver.mode}"
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a directory")
-    update, close = _progress_bar(not args.quiet)
-    try:
-        result = CoSimulation(scn, out, gui=args.gui, progress=update).run()
-    except KeyboardInterrupt:
-        close()
-        print(f"vdm-traffic: interrupted; what was recorded is in {out}", file=sys.stderr)
-        return 130
-    close()
+    if args.gui and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
+    with _sumo_messages_to_log_only() as console:
+        update, close = _progress_bar(not args.quiet, console)
+        try:
+            result = CoSimulation(scn, out, gui=args.gui, progress=update).run()
+        except KeyboardInterrupt:
+            close()
+            print(f"vdm-traffic: interrupted; what was recorded is in {out}", file=console)
+            return 130
+        finally:
+            close()
     print(_one_line(result.summary, out))
     ok = all(m["end_reason"] in ("arrived", "duration") for m in result.summary["egos"].values())
     return 0 if ok else 1

@@ -37,11 +37,19 @@ from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
 from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.dynamics import derivatives, max_drive_force
 from vdm_traffic.vehicle.integrate import step as vehicle_step
-from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState, compile_params
+from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params,
+                                       stack_params, stack_states, unstack_state)
 
 PATH_AHEAD_TIME = 8.0  # s of driving the reference path covers (at least PATH_AHEAD_MIN m)
 PATH_AHEAD_MIN = 120.0  # m
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
+# numpy's per-call cost makes a batch step cost ~1.1 ms whatever its size, one float step ~40 us
+# (tools/bench_vehicle.py, 0.1 s step of 5 substeps): the batch wins from about 40 egos
+BATCH_MIN_EGOS = 40
+
+
+def _stack(cls, items: list) -> Any:
+    return cls(*(np.array(col, dtype=float) for col in zip(*items)))
 
 
 def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float) -> float:
@@ -85,6 +93,8 @@ class EgoRun:
     speed_in_last_step: float = math.nan  # m/s, the ego speed SUMO planned the last step with
     cf_accel: float = 2.6  # m/s^2, the car-following model's acceleration and deceleration limits
     cf_decel: float = 4.5
+    road: Road = Road()  # road under the ego for the coming step
+    v_target: float = 0.0  # m/s, speed to reach by the end of the coming step
     prev_yaw: float | None = None
     delay_line: Any = None
     collisions: list[dict[str, Any]] = field(default_factory=list)
@@ -124,6 +134,7 @@ class CoSimulation:
         self.by_id = {r.id: r for r in self.runs}
         self.events: list[dict[str, Any]] = []
         self.steps = 0
+        self._stacked: dict[tuple[str, ...], ModelParams] = {}
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -139,9 +150,9 @@ class CoSimulation:
             end = self.scn.end - 1e-9
             while sumo.time < end and any(r.status != "ended" for r in self.runs):
                 t = sumo.time
-                for run in self.runs:
-                    if run.status == "active":
-                        self._before_step(sumo, run, t)
+                driving = [run for run in self.runs if run.status == "active" and self._before_step(sumo, run, t)]
+                if driving:
+                    self._advance(sumo, driving, t)
                 events = sumo.step()
                 self.steps += 1
                 self._after_step(sumo, events)
@@ -186,22 +197,31 @@ class CoSimulation:
                     raise SumoError(f"ego {run.id!r}: SUMO rejects its route")
 
     # -- per step -------------------------------------------------------------------------
-    def _before_step(self, sumo: Sumo, run: EgoRun, t: float) -> None:
+    def _before_step(self, sumo: Sumo, run: EgoRun, t: float) -> bool:
+        """Read SUMO, record the row for now; in dynamic mode prepare the step. True: drive it."""
         try:
             r = sumo.read(run.id)
         except SumoError:
             if sumo.exists(run.id):
                 raise
             _end(run, "removed", t)  # by SUMO or another client, with no event we know of
-            return
+            return False
         if self.dynamic and self._arrived(sumo, run, r):
             self._record(run, r, t)
             sumo.remove(run.id)
             _end(run, "arrived", t)
-            return
+            return False
         self._record(run, r, t)
-        if self.dynamic:
-            self._drive(sumo, run, r, t)
+        if not self.dynamic:
+            return False
+        # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
+        tau = self.scn.spec.road.grade_filter_time
+        run.grade += (self._clamp_grade(r.slope) - run.grade) * (min(self.dt / tau, 1.0) if tau > 0 else 1.0)
+        run.road = self._road(run, r.edge)
+        self._update_path(sumo, run, r, t)
+        run.v_target = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
+                                         run.cf_decel, self.dt)
+        return True
 
     def _after_step(self, sumo: Sumo, ev) -> None:
         t = sumo.time
@@ -268,27 +288,45 @@ class CoSimulation:
         g = self.scn.spec.road.max_grade
         return max(-g, min(g, slope))
 
-    def _drive(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
-        cfg, mp, dt = self.cfg, run.mp, self.dt
-        # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
-        tau = self.scn.spec.road.grade_filter_time
-        run.grade += (self._clamp_grade(r.slope) - run.grade) * (min(dt / tau, 1.0) if tau > 0 else 1.0)
-        road = self._road(run, r.edge)
-        self._update_path(sumo, run, r, t)
-        v_target = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
-                                     run.cf_decel, dt)
+    def _advance(self, sumo: Sumo, runs: list[EgoRun], t: float) -> None:
+        """Driver and vehicle model over one SUMO step for all driving egos, then push their poses.
+
+        The driver runs per ego; the vehicle models of many egos are integrated as one numpy
+        batch (below BATCH_MIN_EGOS, one float integration per ego is faster).
+        """
+        cfg, dt = self.cfg, self.dt
         n = max(1, math.ceil(dt / cfg.control_period - 1e-9))
         h = dt / n
-        state, memory = run.state, run.memory
         for j in range(n):
-            act = drive(t + j * h, state, v_target, dt - j * h, run.path, memory, mp, road, cfg, run.k_us, h,
-                        run.delay_line)
-            memory = act.memory
-            state, forces = vehicle_step(state, act.controls, mp, road, h, cfg.max_substep)
-        run.state, run.memory, run.forces, run.controls = state, memory, forces, act.controls
-        if not all(math.isfinite(v) for v in state[:6]):
-            raise SumoError(f"ego {run.id!r}: vehicle state became non-finite at t = {t:.2f} s")
-        sumo.move(run.id, *front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front), state.yaw)
+            actions = []
+            for run in runs:
+                act = drive(t + j * h, run.state, run.v_target, dt - j * h, run.path, run.memory, run.mp, run.road,
+                            cfg, run.k_us, h, run.delay_line)
+                run.memory, run.controls = act.memory, act.controls
+                actions.append(act.controls)
+            if len(runs) < BATCH_MIN_EGOS:
+                for run in runs:
+                    run.state, run.forces = vehicle_step(run.state, run.controls, run.mp, run.road, h,
+                                                         cfg.max_substep)
+            else:
+                states, forces = vehicle_step(stack_states([r.state for r in runs]), _stack(Controls, actions),
+                                              self._batch_params(runs), _stack(Road, [r.road for r in runs]), h,
+                                              cfg.max_substep)
+                for i, run in enumerate(runs):
+                    run.state = unstack_state(states, i)
+                    run.forces = Forces(*(float(f[i]) for f in forces))
+        for run in runs:
+            st = run.state
+            if not all(math.isfinite(v) for v in st[:6]):
+                raise SumoError(f"ego {run.id!r}: vehicle state became non-finite at t = {t:.2f} s")
+            sumo.move(run.id, *front_from_cog(st.x, st.y, st.yaw, run.mp.cog_to_front), st.yaw)
+
+    def _batch_params(self, runs: list[EgoRun]) -> ModelParams:
+        key = tuple(r.id for r in runs)
+        params = self._stacked.get(key)
+        if params is None:
+            params = self._stacked[key] = stack_params([r.mp for r in runs])
+        return params
 
     def _update_path(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
         cfg, state, memory = self.cfg, run.state, run.memory

@@ -1,0 +1,83 @@
+"""Tiny SUMO scenarios built at test time with SUMO's own netconvert (no files committed)."""
+
+from __future__ import annotations
+
+import subprocess
+import textwrap
+from pathlib import Path
+
+import sumo
+
+NETCONVERT = str(Path(sumo.SUMO_HOME) / "bin" / "netconvert")
+
+EGO_TYPE = '<vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="6.0" sigma="0" speedDev="0"/>'
+CAR_TYPE = '<vType id="car" sigma="0" speedDev="0"/>'
+
+
+def _netconvert(folder: Path, nodes: str, edges: str) -> Path:
+    (folder / "n.nod.xml").write_text(f"<nodes>\n{textwrap.dedent(nodes)}</nodes>\n")
+    (folder / "e.edg.xml").write_text(f"<edges>\n{textwrap.dedent(edges)}</edges>\n")
+    net = folder / "net.net.xml"
+    subprocess.run([NETCONVERT, "-n", str(folder / "n.nod.xml"), "-e", str(folder / "e.edg.xml"), "-o", str(net),
+                    "--no-turnarounds", "true"], check=True, capture_output=True)
+    return net
+
+
+def _scenario(folder: Path, routes: str, duration: float, ego_lines: str = 'id = "ego"') -> Path:
+    (folder / "routes.rou.xml").write_text(f"<routes>\n{textwrap.dedent(routes)}</routes>\n")
+    toml = folder / "scenario.toml"
+    toml.write_text(textwrap.dedent(f"""\
+        [sumo]
+        net = "net.net.xml"
+        routes = ["routes.rou.xml"]
+        duration = {duration}
+        seed = 1
+
+        [[ego]]
+        {ego_lines}
+        """))
+    return toml
+
+
+def stop_and_follower(folder: Path) -> Path:
+    """A 1.5 km single-lane road; the ego stops at 500 m for 8 s (a SUMO stop), a car follows it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    _netconvert(folder, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="1500" y="0"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="1" speed="20"/>
+        """)
+    return _scenario(folder, f"""\
+        {EGO_TYPE}
+        {CAR_TYPE}
+        <vehicle id="ego" type="ego_type" depart="0" departSpeed="max">
+            <route edges="ab"/>
+            <stop lane="ab_0" endPos="500" duration="8"/>
+        </vehicle>
+        <vehicle id="follower" type="car" depart="2" departSpeed="max"><route edges="ab"/></vehicle>
+        """, 80.0)
+
+
+def priority_crossing(folder: Path) -> Path:
+    """A priority road (west-east, the ego) crossed by a minor road (south-north, a car that must yield).
+    Both reach the junction at about the same time."""
+    folder.mkdir(parents=True, exist_ok=True)
+    _netconvert(folder, """\
+        <node id="w" x="-300" y="0"/>
+        <node id="c" x="0" y="0" type="priority"/>
+        <node id="e" x="300" y="0"/>
+        <node id="s" x="0" y="-300"/>
+        <node id="n" x="0" y="300"/>
+        """, """\
+        <edge id="wc" from="w" to="c" numLanes="1" speed="13.89" priority="3"/>
+        <edge id="ce" from="c" to="e" numLanes="1" speed="13.89" priority="3"/>
+        <edge id="sc" from="s" to="c" numLanes="1" speed="13.89" priority="1"/>
+        <edge id="cn" from="c" to="n" numLanes="1" speed="13.89" priority="1"/>
+        """)
+    return _scenario(folder, f"""\
+        {EGO_TYPE}
+        {CAR_TYPE}
+        <vehicle id="ego" type="ego_type" depart="0" departSpeed="13.89"><route edges="wc ce"/></vehicle>
+        <vehicle id="minor" type="car" depart="0" departSpeed="13.89"><route edges="sc cn"/></vehicle>
+        """, 60.0)

@@ -1,0 +1,153 @@
+"""Faults in a run end it cleanly: end_reason set, what was recorded kept (real libsumo)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from cosim_helpers import ROOT, SHIPPED, run_scenario, trajectory
+
+pytestmark = pytest.mark.sumo
+
+
+def _variant(tmp_path, name, extra_sumo="", extra=""):
+    src = SHIPPED / name / "scenario.toml"
+    text = src.read_text().replace(f'config = "{name}.sumocfg"', f'config = "{SHIPPED / name / (name + ".sumocfg")}"')
+    text = text.replace("seed = 42", "seed = 42\n" + extra_sumo) + extra
+    f = tmp_path / f"{name}.toml"
+    f.write_text(text)
+    return f
+
+
+def test_teleported_ego_ends_the_run_with_the_recording_kept(tmp_path):
+    # waiting at a red light longer than SUMO's teleport time gets the ego teleported
+    f = _variant(tmp_path, "urban_grid", 'extra_args = ["--time-to-teleport", "4"]')
+    summary = run_scenario(f, tmp_path / "out")
+    ego = summary["egos"]["ego"]
+    assert ego["end_reason"] == "teleported" and ego["teleports"] == 1
+    rows = trajectory(tmp_path / "out", "ego")
+    assert rows["t"].size > 50 and ego["rows"] == rows["t"].size
+    assert (tmp_path / "out" / "fcd.xml").exists()
+
+
+def test_removed_ego_is_detected(tmp_path):
+    code = f"""
+import sys
+from pathlib import Path
+import vdm_traffic.cosim as C
+from vdm_traffic.scenario import load_scenario
+class RemoveAt45(C.CoSimulation):
+    def _after_step(self, sumo, ev):
+        super()._after_step(sumo, ev)
+        if abs(sumo.time - 45.0) < 1e-6:
+            sumo.remove("ego")   # someone else removes the ego
+res = RemoveAt45(load_scenario(sys.argv[1]), Path(sys.argv[2])).run()
+print(res.summary["egos"]["ego"]["end_reason"])
+"""
+    proc = subprocess.run([sys.executable, "-c", code, str(SHIPPED / "roundabout" / "scenario.toml"),
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "removed"
+    rows = trajectory(tmp_path / "out", "ego")
+    assert rows["t"][-1] == pytest.approx(44.9)  # the last row before the removal
+
+
+def test_sumo_error_ends_cleanly_with_reason(tmp_path):
+    f = _variant(tmp_path, "roundabout", 'extra_args = ["--no-such-option", "1"]')
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "vdm_traffic.cli", "run", str(f), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["egos"]["ego"]["end_reason"].startswith("error: SUMO did not start")
+    assert summary["failure"].startswith("error:")
+    assert (out / "trajectory.parquet").exists()
+
+
+def test_ctrl_c_keeps_what_was_recorded(tmp_path):
+    """Ctrl-C in the middle of a run (delivered deterministically at t = 100 s simulated)."""
+    out = tmp_path / "out"
+    code = """
+import sys
+import vdm_traffic.cosim as C
+from vdm_traffic.cli import main
+step = C.CoSimulation._after_step
+def interrupted(self, sumo, ev):
+    step(self, sumo, ev)
+    if abs(sumo.time - 100.0) < 1e-6:
+        raise KeyboardInterrupt
+C.CoSimulation._after_step = interrupted
+sys.exit(main(sys.argv[1:]))
+"""
+    proc = subprocess.run([sys.executable, "-c", code, "run", str(SHIPPED / "highway_merge" / "scenario.toml"),
+                           "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 130, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and "interrupted" in proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failure"] == "interrupted"
+    assert summary["egos"]["ego"]["end_reason"] == "interrupted"
+    rows = trajectory(out, "ego")
+    assert rows["t"][0] == pytest.approx(60.1) and rows["t"][-1] == pytest.approx(99.9)
+
+
+def test_real_sigint_is_handled(tmp_path):
+    """A real SIGINT from outside while SUMO is loading or running: exit 130, no traceback."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "vdm_traffic.cli", "run",
+                             str(SHIPPED / "urban_grid" / "scenario.toml"), "--out", str(out), "--quiet",
+                             "--mode", "kinematic"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode in (0, 130), err  # 0 only if the run had already finished
+    assert "Traceback" not in err
+    if proc.returncode == 130:
+        assert json.loads((out / "summary.json").read_text())["failure"] == "interrupted"
+
+
+def test_several_egos_batch_and_single_integration_agree(tmp_path):
+    """Two inserted egos: integrated one by one (default below 40 egos) or as one numpy batch."""
+    f = tmp_path / "two.toml"
+    f.write_text(f"""
+[sumo]
+config = "{SHIPPED / 'highway_merge' / 'highway_merge.sumocfg'}"
+duration = 200.0
+[[ego]]
+id = "a"
+route = ["hw_in", "hw_merge", "hw_out"]
+depart = 20.0
+preset = "suv"
+[[ego]]
+id = "b"
+route = ["hw_in", "hw_merge", "hw_out"]
+depart = 24.0
+depart_lane = "2"
+preset = "electric-sedan"
+""")
+    code = """
+import sys
+from pathlib import Path
+import vdm_traffic.cosim as C
+from vdm_traffic.scenario import load_scenario
+C.BATCH_MIN_EGOS = int(sys.argv[3])
+C.CoSimulation(load_scenario(sys.argv[1]), Path(sys.argv[2])).run()
+"""
+    for name, threshold in (("single", "40"), ("batch", "2")):
+        proc = subprocess.run([sys.executable, "-c", code, str(f), str(tmp_path / name), threshold],
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    a, b = trajectory(tmp_path / "single"), trajectory(tmp_path / "batch")
+    assert set(a["ego"]) == {"a", "b"}
+    for col in ("x", "y", "yaw", "vx", "vy", "yaw_rate"):
+        np.testing.assert_allclose(a[col], b[col], rtol=1e-7, atol=1e-6, err_msg=col)
+    summary = json.loads((tmp_path / "single" / "summary.json").read_text())
+    for ego in ("a", "b"):
+        assert summary["egos"][ego]["end_reason"] == "arrived"
+        assert summary["egos"][ego]["lateral_offset_max_m"] <= 0.5
