@@ -94,6 +94,7 @@ class EgoRun:
     cf_accel: float = 2.6  # m/s^2, the car-following model's acceleration and deceleration limits
     cf_decel: float = 4.5
     road: Road = Road()  # road under the ego for the coming step
+    curve_limited: bool = False  # the driver slows below SUMO's wish for a curve ahead
     v_target: float = 0.0  # m/s, speed to reach by the end of the coming step
     prev_yaw: float | None = None
     delay_line: Any = None
@@ -219,8 +220,11 @@ class CoSimulation:
         run.grade += (self._clamp_grade(r.slope) - run.grade) * (min(self.dt / tau, 1.0) if tau > 0 else 1.0)
         run.road = self._road(run, r.edge)
         self._update_path(sumo, run, r, t)
-        run.v_target = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
-                                         run.cf_decel, self.dt)
+        v_sumo = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
+                                   run.cf_decel, self.dt)
+        cap = run.path.speed_cap(run.memory.s, self.cfg.curve_lateral_accel, self.cfg.curve_decel)
+        run.curve_limited = cap < v_sumo
+        run.v_target = min(v_sumo, cap)
         return True
 
     def _after_step(self, sumo: Sumo, ev) -> None:
@@ -337,18 +341,21 @@ class CoSimulation:
         on_normal_lane = bool(r.lane) and not r.lane.startswith(":")
         path = run.path
         front = front_from_cog(state.x, state.y, state.yaw, run.mp.cog_to_front)
-        wish = 1 if r.wants_left else (-1 if r.wants_right else 0)
+        wish = r.lane_change_wish
         if wish != memory.wish:
             memory = memory._replace(wish=wish, wish_since=t)
         if memory.lane_change is None:
             target = r.lane_index + wish
-            confirmed = r.lc_urgent or t - memory.wish_since >= cfg.lane_change_confirm
-            moving = r.lc_strategic or state.vx >= cfg.lane_change_min_speed
+            confirmed = r.wish_urgent or t - memory.wish_since >= cfg.lane_change_confirm
+            moving = r.wish_strategic or state.vx >= cfg.lane_change_min_speed
             if (wish and confirmed and moving and on_normal_lane
                     and t - memory.last_lane_change_end >= cfg.lane_change_cooldown
                     and 0 <= target < sumo.edge_lane_count(r.edge)):
-                candidate = self._path_from(sumo, run, f"{r.edge}_{target}", r.route_index, ahead + r.lane_pos)
-                if r.lc_strategic or self._continues(sumo, run, candidate, r.route_index):
+                best = sumo.best_lanes(run.id)
+                target_lane = f"{r.edge}_{target}"
+                if r.wish_strategic or self._keeps_route(best, r.lane, target_lane, ahead):
+                    candidate = self._path_from(sumo, run, target_lane, r.route_index, ahead + r.lane_pos,
+                                                best.get(target_lane))
                     path = candidate
                     proj = path.project(*front)
                     length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
@@ -368,20 +375,27 @@ class CoSimulation:
         run.path, run.memory = path, memory
 
     @staticmethod
-    def _continues(sumo: Sumo, run: EgoRun, path: LanePath, route_index: int) -> bool:
-        """The path leaves the current edge along the route (or the route ends on this edge)."""
-        return route_index >= len(run.route) - 1 or any(
-            sumo.lane_edge(lane) == run.route[route_index + 1] for lane in path.lanes)
+    def _keeps_route(best: dict, lane: str, target: str, ahead: float) -> bool:
+        """A discretionary lane change may not lead into a lane that ends on the route soon
+        (SUMO would then stop the ego at its end, waiting for a change back)."""
+        if target not in best or lane not in best:
+            return False
+        return best[target].length >= min(best[lane].length, ahead + 100.0)
 
     @staticmethod
     def _edges(sumo: Sumo, path: LanePath) -> set[str]:
         return {sumo.lane_edge(lane) for lane in path.lanes}
 
-    def _path_from(self, sumo: Sumo, run: EgoRun, lane: str, route_index: int, ahead: float) -> LanePath:
-        """The reference path from the start of `lane` along the route, `ahead` m long (or to the route end)."""
+    def _path_from(self, sumo: Sumo, run: EgoRun, lane: str, route_index: int, ahead: float,
+                   best=None) -> LanePath:
+        """The reference path from the start of `lane` along the route, `ahead` m long (or to the
+        route end), through the lanes SUMO rates best for the route where it says."""
         if not lane:
             raise SumoError(f"ego {run.id!r} is off the road network")
-        return build_path(sumo, plan_lanes(sumo, lane, run.route, route_index, ahead))
+        if best is None and not lane.startswith(":"):
+            best = sumo.best_lanes(run.id).get(lane)
+        lanes = plan_lanes(sumo, lane, run.route, route_index, ahead, best.lanes if best else ())
+        return build_path(sumo, lanes)
 
     # -- recording -------------------------------------------------------------------------
     def _record(self, run: EgoRun, r: EgoReading, t: float) -> None:
@@ -391,14 +405,14 @@ class CoSimulation:
             row_state = (s.x, s.y, r.z, s.yaw, s.vx, s.vy, s.yaw_rate, f.ax, f.ay, c.throttle, c.brake, c.steer,
                          c.steer * mp.max_steer, s.gear + 1, f.engine_rpm, f.drive, f.brake, f.aero, f.roll, f.grade,
                          f.lateral_front, f.lateral_rear)
-            lane_change = run.memory.lane_change is not None
+            lane_change, curve = run.memory.lane_change is not None, run.curve_limited
         else:
             row_state = self._kinematic_row(run, r)
-            lane_change = False
+            lane_change = curve = False
         run.steps += 1
         self.recorder.add((t, run.id, *row_state, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
                            r.leader, r.gap, r.leader_speed, r.slope, run.grade, r.lane.startswith(":"),
-                           lane_change))
+                           lane_change, curve))
 
     def _kinematic_row(self, run: EgoRun, r: EgoReading) -> tuple:
         """SUMO drives: the same columns, derived (inverse model for pedals and forces)."""

@@ -33,10 +33,14 @@ def lane_keeping_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def speed_tracking_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Rows where the vehicle can physically follow SUMO's wanted speed (pedals not saturated)."""
+    """Rows where the vehicle can physically follow SUMO's wanted speed: pedals not saturated, not
+    slowing for a curve SUMO's wish ignores (and the row before: its speed was set in that step)."""
     t = cols["t"]
     settled = t >= t[0] + SETTLE_TIME if t.size else np.zeros(0, bool)
-    return (settled & np.isfinite(cols["v_desired"]) & (cols["throttle"] < SATURATED) & (cols["brake"] < SATURATED))
+    curve = cols["curve_limited"].astype(bool)
+    curve = curve | np.concatenate([[False], curve[:-1]])
+    return (settled & np.isfinite(cols["v_desired"]) & (cols["throttle"] < SATURATED) & (cols["brake"] < SATURATED)
+            & ~curve)
 
 
 def basic_metrics(cols: Mapping[str, np.ndarray], step_length: float) -> dict[str, Any]:

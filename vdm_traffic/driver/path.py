@@ -60,6 +60,7 @@ class LanePath:
         k = int(round(_CURVATURE_SPAN / _GRID))
         padded = np.concatenate([np.full(k, heading[0]), heading, np.full(k, heading[-1])])
         self._heading = heading.tolist()
+        self._caps: dict[tuple[float, float], list[float]] = {}
         self._curvature = ((padded[2 * k:] - padded[:-2 * k]) / (2 * k * _GRID)).tolist()
 
     def point(self, s: float) -> tuple[float, float]:
@@ -74,6 +75,20 @@ class LanePath:
         i = min(max(int(g), 0), len(values) - 2)
         f = min(max(g - i, 0.0), 1.0)
         return values[i] + f * (values[i + 1] - values[i])
+
+    def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:
+        """Highest speed [m/s] at s from which the curves ahead can be taken at `lateral_accel`
+        [m/s^2] when braking at `decel` [m/s^2] before them (v^2 = a_y / |kappa| per grid point,
+        then v_i^2 <= v_(i+1)^2 + 2 decel ds backwards)."""
+        key = (lateral_accel, decel)
+        cap = self._caps.get(key)
+        if cap is None:
+            v2 = lateral_accel / np.maximum(np.abs(np.asarray(self._curvature)), 1e-6)
+            for i in range(len(v2) - 2, -1, -1):
+                v2[i] = min(v2[i], v2[i + 1] + 2.0 * decel * _GRID)
+            cap = self._caps[key] = np.sqrt(v2).tolist()
+        i = min(max(int(s / _GRID), 0), len(cap) - 1)
+        return cap[i]
 
     def heading(self, s: float) -> float:
         """Direction of the chord from s - chord to s + chord [rad, CCW from +x, unwrapped along the path]."""
@@ -123,12 +138,14 @@ def _extrapolated(q: np.ndarray, s: np.ndarray, x: np.ndarray, y: np.ndarray) ->
 
 
 def plan_lanes(net: LaneNetwork, start_lane: str, route: Sequence[str], route_index: int,
-               min_length: float) -> list[str]:
+               min_length: float, preferred: Sequence[str] = ()) -> list[str]:
     """Lanes from `start_lane` along the route (internal lanes included) covering >= min_length m.
 
-    Stops early at the route's end or where `start_lane`'s continuation does not reach the
-    next route edge (the lane-change model will ask for a change before that point).
+    Where a lane links to several lanes of the next route edge, the one in `preferred` (SUMO's
+    best continuation, normal lanes) is taken. Stops early at the route's end or where the lane
+    does not reach the next route edge (the lane-change model will ask for a change before).
     """
+    preferred = set(preferred)
     lanes = [start_lane]
     length = _shape_length(net.lane_shape(start_lane))
     edge_index = _edge_index(route, net.lane_edge(start_lane), route_index)
@@ -147,7 +164,7 @@ def plan_lanes(net: LaneNetwork, start_lane: str, route: Sequence[str], route_in
             options = [(to, via) for to, via in net.lane_links(current) if net.lane_edge(to) == target_edge]
             if not options:
                 break
-            nxt, via = options[0]
+            nxt, via = next((o for o in options if o[0] in preferred), options[0])
             chain = _through_junction(net, via, nxt)
         for lane in chain:
             lanes.append(lane)

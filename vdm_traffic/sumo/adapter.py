@@ -32,7 +32,7 @@ from vdm_traffic.sumo.convert import sumo_angle, yaw_from_sumo_angle  # noqa: E4
 KEEP_ROUTE_EXACT = 3  # moveToXY: bit 0 = stay on the route's edges, bit 1 = keep the exact x, y
 SPEED_MODE_CAR_FOLLOWING = 31  # safe speed, accel/decel limits, right of way, red lights: the intention
 LANE_CHANGE_MODE_WISH_ONLY = 0  # SUMO changes no lane itself; its model still computes its wish
-LCA_LEFT, LCA_RIGHT = 2, 4
+LCA_STAY, LCA_LEFT, LCA_RIGHT = 1, 2, 4
 LCA_BLOCKED = 512 | 1024 | 2048 | 4096 | 8192 | 16384  # blocked by leader/follower, overlapping, no space
 LCA_URGENT = 256
 LCA_STRATEGIC = 8
@@ -67,11 +67,19 @@ class EgoReading(NamedTuple):
     leader: str  # '' when none
     gap: float  # m, nan when no leader
     leader_speed: float  # m/s, nan when no leader
-    wants_left: bool
-    wants_right: bool
-    lc_urgent: bool
-    lc_strategic: bool  # the wish serves the route (not speed gain, keep-right or cooperation)
+    lane_change_wish: int  # SUMO's lane-change model: +1 left, -1 right, 0 none (or blocked)
+    wish_urgent: bool
+    wish_strategic: bool  # the wish serves the route (not speed gain, keep-right or cooperation)
     route_index: int
+
+
+class BestLane(NamedTuple):
+    """One lane of the current edge as SUMO rates it for the vehicle's route (getBestLanes)."""
+
+    length: float  # m that can be driven along the route from this lane without changing lane
+    offset: int  # lane changes to the best lane: -1 = one to the right
+    continues: bool  # the lane continues on the route
+    lanes: tuple[str, ...]  # the lanes to follow (normal lanes, this one first)
 
 
 class Collision(NamedTuple):
@@ -214,21 +222,33 @@ class Sumo:
             right = v.getLaneChangeState(veh, -1)[0]
         else:
             left = right = 0
-        wants_left = bool(left & LCA_LEFT) and not left & LCA_BLOCKED
-        wants_right = bool(right & LCA_RIGHT) and not right & LCA_BLOCKED
+        # a wish SUMO would act on: that direction, not blocked, not outweighed by a reason to stay
+        # (e.g. 43 = stay|left|strategic|speedGain: left for speed, but stay for the route)
+        wants_left = bool(left & LCA_LEFT) and not left & (LCA_BLOCKED | LCA_STAY)
+        wants_right = bool(right & LCA_RIGHT) and not right & (LCA_BLOCKED | LCA_STAY)
+        # one direction: a strategic wish (the route) wins over a discretionary one
+        if wants_left and wants_right:
+            wants_left = bool(left & LCA_STRATEGIC) or not right & LCA_STRATEGIC
+            wants_right = not wants_left
+        state = left if wants_left else (right if wants_right else 0)
         return EgoReading(
             x, y, z, yaw_from_sumo_angle(v.getAngle(veh)), v.getSpeed(veh), v.getAcceleration(veh),
             lane, v.getLaneIndex(veh) if lane else -1, v.getRoadID(veh),
             v.getLanePosition(veh) if lane else math.nan,
             v.getLateralLanePosition(veh) if lane else math.nan,
             math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
-            wants_left, wants_right, bool((left | right) & LCA_URGENT), bool((left | right) & LCA_STRATEGIC),
+            1 if wants_left else (-1 if wants_right else 0), bool(state & LCA_URGENT), bool(state & LCA_STRATEGIC),
             v.getRouteIndex(veh),
         )
 
     def accel_limits(self, veh: str) -> tuple[float, float]:
         """(accel, decel) of the vehicle's car-following model, m/s^2 (both > 0)."""
         return float(self._v.getAccel(veh)), float(self._v.getDecel(veh))
+
+    def best_lanes(self, veh: str) -> dict[str, BestLane]:
+        """SUMO's view of the lanes of the vehicle's current edge for its route (2.8 us: not per step)."""
+        return {str(b[0]): BestLane(float(b[1]), int(b[3]), bool(b[4]), tuple(str(x) for x in b[5]))
+                for b in self._v.getBestLanes(veh)}
 
     def route(self, veh: str) -> tuple[str, ...]:
         return tuple(self._v.getRoute(veh))
