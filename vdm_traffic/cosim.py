@@ -46,6 +46,7 @@ ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arri
 # numpy's per-call cost makes a batch step cost ~1.1 ms whatever its size, one float step ~40 us
 # (tools/bench_vehicle.py, 0.1 s step of 5 substeps): the batch wins from about 40 egos
 BATCH_MIN_EGOS = 40
+JUNCTION_LANE_LENGTH = 10.0  # m: shorter normal lanes count as part of the junction around them
 
 
 def _stack(cls, items: list) -> Any:
@@ -136,6 +137,8 @@ class CoSimulation:
         self.events: list[dict[str, Any]] = []
         self.steps = 0
         self._stacked: dict[tuple[str, ...], ModelParams] = {}
+        self._lane_lengths: dict[str, float] = {}
+        self._sumo: Sumo | None = None
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -145,7 +148,7 @@ class CoSimulation:
         sumo: Sumo | None = None
         failure: str | None = None
         try:
-            sumo = Sumo(self.scn.sumo_args(log), gui=self.gui)
+            sumo = self._sumo = Sumo(self.scn.sumo_args(log), gui=self.gui)
             self.sumo_version = sumo.version()
             self._insert_egos(sumo)
             end = self.scn.end - 1e-9
@@ -411,8 +414,23 @@ class CoSimulation:
             lane_change = curve = False
         run.steps += 1
         self.recorder.add((t, run.id, *row_state, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
-                           r.leader, r.gap, r.leader_speed, r.slope, run.grade, r.lane.startswith(":"),
+                           r.leader, r.gap, r.leader_speed, r.slope, run.grade, self._in_junction(r.lane),
                            lane_change, curve))
+
+    def _sumo_lane_length(self, lane: str) -> float:
+        length = self._lane_lengths.get(lane)
+        if length is None:
+            shape = self._sumo.lane_shape(lane)
+            length = self._lane_lengths[lane] = sum(math.hypot(b[0] - a[0], b[1] - a[1])
+                                                    for a, b in zip(shape, shape[1:]))
+        return length
+
+    def _in_junction(self, lane: str) -> bool:
+        """On a junction-internal lane, or a connector lane shorter than JUNCTION_LANE_LENGTH
+        between two junctions (OSM-derived nets split junction clusters into such lanes)."""
+        if lane.startswith(":"):
+            return True
+        return bool(lane) and self._sumo_lane_length(lane) < JUNCTION_LANE_LENGTH
 
     def _kinematic_row(self, run: EgoRun, r: EgoReading) -> tuple:
         """SUMO drives: the same columns, derived (inverse model for pedals and forces)."""

@@ -11,7 +11,9 @@ from typing import Any, Mapping
 import numpy as np
 
 SETTLE_TIME = 2.0  # s after departure excluded from tracking metrics (initial transient)
-SATURATED = 0.99  # pedal position treated as "the vehicle cannot follow"
+SATURATED = 0.99  # pedal (or steer) position treated as "the vehicle cannot follow"
+GEOMETRY_SETTLE = 1.0  # s around full steering lock excluded from lane keeping
+LANE_START_CLAMP = 0.05  # m: at or below, SUMO's lane position is clamped to the lane start
 
 
 def _rms(x: np.ndarray) -> float | None:
@@ -22,14 +24,27 @@ def _max_abs(x: np.ndarray) -> float | None:
     return float(np.max(np.abs(x))) if x.size else None
 
 
+def _around(flag: np.ndarray, t: np.ndarray, seconds: float) -> np.ndarray:
+    """flag, widened by `seconds` before and after each run of True."""
+    out = flag.copy()
+    for ti in t[flag]:
+        out |= np.abs(t - ti) <= seconds
+    return out
+
+
 def lane_keeping_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Rows where lane-centre deviation is meaningful: on a normal lane, not in a lane change, settled."""
+    """Rows where lane-centre deviation is meaningful: on a normal lane outside junctions, not in a
+    lane change, settled after departure, mapped inside the lane (SUMO clamps a position before
+    the lane start to 0 and measures the offset off its extension), and not where the lane is
+    tighter than the vehicle can turn (full steering lock, +-GEOMETRY_SETTLE s)."""
     t = cols["t"]
     lanes = cols["lane"]
     on_lane = np.array([bool(lane) for lane in lanes], dtype=bool)
     settled = t >= t[0] + SETTLE_TIME if t.size else np.zeros(0, bool)
-    return on_lane & ~cols["in_junction"].astype(bool) & ~cols["lane_change"].astype(bool) & settled & np.isfinite(
-        cols["lateral_offset"])
+    full_lock = _around(np.abs(cols["steer"]) >= SATURATED, t, GEOMETRY_SETTLE)
+    inside = np.nan_to_num(cols["lane_pos"], nan=0.0) > LANE_START_CLAMP
+    return (on_lane & ~cols["in_junction"].astype(bool) & ~cols["lane_change"].astype(bool) & settled & ~full_lock
+            & inside & np.isfinite(cols["lateral_offset"]))
 
 
 def speed_tracking_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:

@@ -33,7 +33,7 @@ class DriverConfig(BaseModel):
     throttle_rate: float = Field(5.0, gt=0, description="max |d throttle/dt|, 1/s")
     brake_rate: float = Field(8.0, gt=0, description="max |d brake/dt|, 1/s")
     preview_time: float = Field(0.25, ge=0, le=2.0, description="curvature feedforward preview, s")
-    curve_lateral_accel: float = Field(4.0, gt=0, description="the driver slows for curves so that v^2 |kappa| stays below this, m/s^2 (SUMO's speed wish knows no lane geometry)")
+    curve_lateral_accel: float = Field(3.0, gt=0, description="the driver slows for curves so that v^2 |kappa| stays below this, m/s^2 (SUMO's speed wish knows no lane geometry)")
     curve_decel: float = Field(3.0, gt=0, description="deceleration used to slow down before a curve, m/s^2")
     lane_change_time: float = Field(3.0, gt=0.5, le=10.0, description="duration of a lane change at speed, s")
     lane_change_min_length: float = Field(15.0, gt=0, description="shortest lane change, m (it progresses with distance)")
