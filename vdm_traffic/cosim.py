@@ -283,9 +283,12 @@ class CoSimulation:
         if r.route_index < len(run.route) - 1 or path is None or sumo.lane_edge(path.lanes[-1]) != run.route[-1]:
             return False
         st = run.state
+        reach = ARRIVAL_MARGIN + st.vx * self.dt
+        if path.length - run.memory.s > 3.0 * reach:  # still far (memory.s is one step old): skip the projection
+            return False
         front = front_from_cog(st.x, st.y, st.yaw, run.mp.cog_to_front)
         remaining = path.length - path.project(*front, run.memory.hint).s
-        return remaining <= ARRIVAL_MARGIN + st.vx * self.dt  # the next step would pass the end
+        return remaining <= reach  # the next step would pass the end
 
     def _road(self, run: EgoRun, edge: str) -> Road:
         road = self.scn.spec.road

@@ -13,7 +13,7 @@ import json
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -239,8 +239,10 @@ def _vehicle_for(ego: EgoSpec, base: Path, source: Path) -> VehicleParams:
     return with_overrides(params, ego.overrides, source=f"{source}: ego {ego.id!r} overrides")
 
 
-def load_scenario(path: str | Path, duration: float | None = None, mode: str | None = None) -> Scenario:
-    """Read and check a scenario file; `duration` and `mode` override the file's values."""
+def load_scenario(path: str | Path, duration: float | None = None, mode: str | None = None,
+                  patch: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> Scenario:
+    """Read and check a scenario file; `duration` and `mode` override the file's values, `patch`
+    may change the raw TOML data before validation (batch runs: seed, vehicle, overrides)."""
     path = Path(path).resolve()
     try:
         with open(path, "rb") as fh:
@@ -255,6 +257,8 @@ def load_scenario(path: str | Path, duration: float | None = None, mode: str | N
         raw.setdefault("sumo", {})["duration"] = duration
     if mode is not None:
         raw.setdefault("driver", {})["mode"] = mode
+    if patch is not None:
+        raw = patch(raw)
     try:
         spec = ScenarioSpec.model_validate(raw)
     except ValidationError as err:

@@ -84,8 +84,9 @@ class LanePath:
         cap = self._caps.get(key)
         if cap is None:
             v2 = lateral_accel / np.maximum(np.abs(np.asarray(self._curvature)), 1e-6)
-            for i in range(len(v2) - 2, -1, -1):
-                v2[i] = min(v2[i], v2[i + 1] + 2.0 * decel * _GRID)
+            # v2_i = min over j >= i of (v2_j + 2 decel (s_j - s_i)): a reversed running minimum
+            ramp = 2.0 * decel * _GRID * np.arange(v2.size)
+            v2 = np.minimum.accumulate((v2 + ramp)[::-1])[::-1] - ramp
             cap = self._caps[key] = np.sqrt(v2).tolist()
         i = min(max(int(s / _GRID), 0), len(cap) - 1)
         return cap[i]
@@ -99,27 +100,60 @@ class LanePath:
         return self._grid(self._curvature, s)
 
     def project(self, x: float, y: float, hint: int | None = None) -> Projection:
-        """Nearest point of the path to (x, y); searches near `hint` when given."""
-        n = len(self.xs) - 1
-        if hint is None:
-            lo, hi = 0, n
-        else:
-            lo, hi = max(hint - 3, 0), min(hint + 12, n)
-        best = (math.inf, 0, 0.0, 0.0)
+        """Nearest point of the path to (x, y). With `hint` (the segment of the last projection)
+        it walks from there to the segment containing the foot point: O(1) per control step."""
         xs, ys = self.xs, self.ys
-        for i in range(lo, hi):
+        n = len(xs) - 1
+        if hint is None:
+            i = self._nearest_segment(x, y)
+        else:
+            i = min(max(hint, 0), n - 1)
+
+        def foot(k: int) -> float:
+            dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
+            return ((x - xs[k]) * dx + (y - ys[k]) * dy) / (dx * dx + dy * dy)
+
+        t = foot(i)
+        while t > 1.0 and i < n - 1:  # ahead of this segment
+            t_next = foot(i + 1)
+            if t_next < 0.0:  # outside a corner: the vertex is nearest
+                t = 1.0
+                break
+            i, t = i + 1, t_next
+        while t < 0.0 and i > 0:  # behind it
+            t_prev = foot(i - 1)
+            if t_prev > 1.0:
+                t = 0.0
+                break
+            i, t = i - 1, t_prev
+        # inside a corner both neighbours' feet lie on their segments: take the nearer one
+        best = None
+        for k in (i - 1, i, i + 1):
+            if 0 <= k < n:
+                tk = foot(k) if k != i else t
+                if (k > 0 and tk < 0.0) or (k < n - 1 and tk > 1.0):
+                    tk = min(max(tk, 0.0), 1.0)
+                ax, ay = xs[k], ys[k]
+                dx, dy = xs[k + 1] - ax, ys[k + 1] - ay
+                d2 = (x - ax - tk * dx) ** 2 + (y - ay - tk * dy) ** 2
+                if best is None or d2 < best[0]:
+                    best = (d2, k, tk, dx * (y - ay) - dy * (x - ax))
+        d2, i, t, cross = best
+        offset = math.copysign(math.sqrt(d2), cross)
+        return Projection(self.s[i] + t * (self.s[i + 1] - self.s[i]), offset, i)
+
+    def _nearest_segment(self, x: float, y: float) -> int:
+        """Index of the segment nearest to (x, y): a full search (after a path is built)."""
+        xs, ys = self.xs, self.ys
+        best, best_i = math.inf, 0
+        for i in range(len(xs) - 1):
             ax, ay = xs[i], ys[i]
             dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
-            seg2 = dx * dx + dy * dy
-            t = ((x - ax) * dx + (y - ay) * dy) / seg2
-            t = 0.0 if t < 0.0 and i > 0 else (1.0 if t > 1.0 and i < n - 1 else t)
-            px, py = ax + t * dx, ay + t * dy
-            d2 = (x - px) ** 2 + (y - py) ** 2
-            if d2 < best[0]:
-                cross = dx * (y - ay) - dy * (x - ax)
-                best = (d2, i, t, math.copysign(math.sqrt(d2), cross))
-        _, i, t, offset = best
-        return Projection(self.s[i] + t * (self.s[i + 1] - self.s[i]), offset, i)
+            t = min(max(((x - ax) * dx + (y - ay) * dy) / (dx * dx + dy * dy), 0.0), 1.0)
+            d2 = (x - ax - t * dx) ** 2 + (y - ay - t * dy) ** 2
+            if d2 < best:
+                best, best_i = d2, i
+        return best_i
 
     def lane_at(self, s: float) -> str:
         return self.lanes[max(bisect_right(self.lane_starts, s) - 1, 0)]
