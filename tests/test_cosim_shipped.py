@@ -146,3 +146,30 @@ def test_fcd_replays_in_sumo_gui_format(dynamic_runs):
     first = root.find("timestep/vehicle")
     for attr in ("id", "x", "y", "z", "angle", "speed", "lane", "pos", "slope"):
         assert attr in first.attrib
+
+
+def test_gui_without_display_is_a_clean_error(tmp_path, monkeypatch):
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    proc = subprocess.run([sys.executable, "-m", "vdm_traffic.cli", "run", str(SHIPPED / "roundabout" / "scenario.toml"),
+                           "--gui", "--out", str(tmp_path / "o")], capture_output=True, text=True, env=env)
+    assert proc.returncode == 2 and "--gui needs a display" in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_edge_bank_and_friction_reach_the_vehicle_model(tmp_path):
+    """[road] bank/friction per edge become the Road the model integrates with on that edge."""
+    from vdm_traffic.cosim import CoSimulation, EgoRun
+    from vdm_traffic.scenario import load_scenario
+    f = tmp_path / "s.toml"
+    f.write_text((SHIPPED / "hilly_rural" / "scenario.toml").read_text().replace(
+        'config = "hilly_rural.sumocfg"', f'config = "{SHIPPED / "hilly_rural" / "hilly_rural.sumocfg"}"')
+        + '\n[road]\nbank = { fwd_climb = 0.04 }\nfriction = { fwd_descent = 0.35 }\n')
+    sim = CoSimulation(load_scenario(f), tmp_path / "out")
+    run: EgoRun = sim.runs[0]
+    run.grade = 0.05
+    assert sim._road(run, "fwd_climb") == (0.05, 0.04, 0.0)
+    assert sim._road(run, "fwd_descent") == (0.05, 0.0, 0.35)
+    assert sim._road(run, ":junction_0") == (0.05, 0.0, 0.0)
