@@ -171,6 +171,8 @@ class CoSimulation:
             failure = "interrupted"
         except SumoError as err:
             failure = f"error: {err}"
+        except Exception as err:  # noqa: BLE001 - any fault ends the run with its reason and keeps the recording
+            failure = f"error: {type(err).__name__}: {err}".splitlines()[0]
         finally:
             t_end = self._safe_time(sumo)
             if sumo is not None:

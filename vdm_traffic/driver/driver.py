@@ -86,7 +86,8 @@ def understeer_gradient(mp: ModelParams) -> float:
 
 def _rate_limit(previous: float, wanted: float, rate: float, dt: float) -> float:
     step = rate * dt
-    return previous + max(-step, min(step, wanted - previous))
+    change = wanted - previous
+    return previous + (step if change > step else -step if change < -step else change)
 
 
 class Actuation(NamedTuple):
@@ -133,8 +134,8 @@ def drive(
     steer = _rate_limit(memory.steer, wanted.steer, cfg.steer_rate, dt)
     # no integral action while the reference itself moves (lane change): it would wind up
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
-    new_memory = memory._replace(lon_integral=lon.integral, lat_integral=lat_integral, throttle=throttle,
-                                 brake=brake, steer=steer, hint=proj.segment, s=proj.s)
+    new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
+                              memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
 
 

@@ -72,9 +72,13 @@ class LanePath:
 
     def _grid(self, values: list[float], s: float) -> float:
         g = s / _GRID
-        i = min(max(int(g), 0), len(values) - 2)
-        f = min(max(g - i, 0.0), 1.0)
-        return values[i] + f * (values[i + 1] - values[i])
+        last = len(values) - 2
+        if g <= 0.0:
+            return values[0]
+        if g >= last + 1:
+            return values[-1]
+        i = int(g)
+        return values[i] + (g - i) * (values[i + 1] - values[i])
 
     def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:
         """Highest speed [m/s] at s from which the curves ahead can be taken at `lateral_accel`
@@ -104,42 +108,35 @@ class LanePath:
         it walks from there to the segment containing the foot point: O(1) per control step."""
         xs, ys = self.xs, self.ys
         n = len(xs) - 1
-        if hint is None:
-            i = self._nearest_segment(x, y)
-        else:
-            i = min(max(hint, 0), n - 1)
-
-        def foot(k: int) -> float:
-            dx, dy = xs[k + 1] - xs[k], ys[k + 1] - ys[k]
-            return ((x - xs[k]) * dx + (y - ys[k]) * dy) / (dx * dx + dy * dy)
-
-        t = foot(i)
-        while t > 1.0 and i < n - 1:  # ahead of this segment
-            t_next = foot(i + 1)
-            if t_next < 0.0:  # outside a corner: the vertex is nearest
-                t = 1.0
-                break
-            i, t = i + 1, t_next
-        while t < 0.0 and i > 0:  # behind it
-            t_prev = foot(i - 1)
-            if t_prev > 1.0:
-                t = 0.0
-                break
-            i, t = i - 1, t_prev
-        # inside a corner both neighbours' feet lie on their segments: take the nearer one
-        best = None
-        for k in (i - 1, i, i + 1):
-            if 0 <= k < n:
-                tk = foot(k) if k != i else t
-                if (k > 0 and tk < 0.0) or (k < n - 1 and tk > 1.0):
-                    tk = min(max(tk, 0.0), 1.0)
-                ax, ay = xs[k], ys[k]
-                dx, dy = xs[k + 1] - ax, ys[k + 1] - ay
-                d2 = (x - ax - tk * dx) ** 2 + (y - ay - tk * dy) ** 2
-                if best is None or d2 < best[0]:
-                    best = (d2, k, tk, dx * (y - ay) - dy * (x - ax))
-        d2, i, t, cross = best
-        offset = math.copysign(math.sqrt(d2), cross)
+        i = self._nearest_segment(x, y) if hint is None else min(max(hint, 0), n - 1)
+        t = _foot(xs, ys, i, x, y)
+        if t > 1.0:  # ahead of this segment: walk forward
+            while i < n - 1:
+                t_next = _foot(xs, ys, i + 1, x, y)
+                if t_next < 0.0:  # outside a corner: its vertex is nearest
+                    t = 1.0
+                    break
+                i, t = i + 1, t_next
+                if t <= 1.0:
+                    break
+        elif t < 0.0:  # behind it: walk back
+            while i > 0:
+                t_prev = _foot(xs, ys, i - 1, x, y)
+                if t_prev > 1.0:
+                    t = 0.0
+                    break
+                i, t = i - 1, t_prev
+                if t >= 0.0:
+                    break
+        if 0.0 <= t <= 1.0 and (t < 0.5 and i > 0 or t >= 0.5 and i < n - 1):
+            # inside a corner the neighbour's foot may lie on it too: take the nearer one
+            k = i - 1 if t < 0.5 else i + 1
+            tk = _foot(xs, ys, k, x, y)
+            if 0.0 <= tk <= 1.0 and _dist2(xs, ys, k, tk, x, y) < _dist2(xs, ys, i, t, x, y):
+                i, t = k, tk
+        ax, ay = xs[i], ys[i]
+        dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
+        offset = math.copysign(math.sqrt(_dist2(xs, ys, i, t, x, y)), dx * (y - ay) - dy * (x - ax))
         return Projection(self.s[i] + t * (self.s[i + 1] - self.s[i]), offset, i)
 
     def _nearest_segment(self, x: float, y: float) -> int:
@@ -157,6 +154,18 @@ class LanePath:
 
     def lane_at(self, s: float) -> str:
         return self.lanes[max(bisect_right(self.lane_starts, s) - 1, 0)]
+
+
+def _foot(xs: list[float], ys: list[float], i: int, x: float, y: float) -> float:
+    """Parameter t of the foot of (x, y) on segment i (0 at its start, 1 at its end)."""
+    ax, ay = xs[i], ys[i]
+    dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
+    return ((x - ax) * dx + (y - ay) * dy) / (dx * dx + dy * dy)
+
+
+def _dist2(xs: list[float], ys: list[float], i: int, t: float, x: float, y: float) -> float:
+    ax, ay = xs[i], ys[i]
+    return (x - ax - t * (xs[i + 1] - ax)) ** 2 + (y - ay - t * (ys[i + 1] - ay)) ** 2
 
 
 def _extrapolated(q: np.ndarray, s: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
