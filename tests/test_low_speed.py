@@ -97,3 +97,12 @@ def test_kinematic_model_same_interface(sedan_mp):
         s, _ = step(s, c, sedan_mp, Road(), 0.1, kinematic=True)
     assert s.yaw_rate == pytest.approx(s.vx * math.tan(0.06) / 2.7, rel=1e-3)
     assert s.vy == pytest.approx(1.6 * s.yaw_rate, rel=1e-3)
+
+
+def test_longitudinal_jerk_limit_bounds_the_commanded_acceleration(sedan_mp):
+    from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
+    gains = LongitudinalGains(kp=0.0, ki=0.0, max_jerk=10.0)
+    cmd = longitudinal_command(20.0, 19.0, -8.0, 3, 0.0, 0.1, sedan_mp, Road(), gains, accel_before=0.0)
+    assert cmd.accel == pytest.approx(-1.0) and cmd.brake > 0.0
+    free = longitudinal_command(20.0, 19.0, -8.0, 3, 0.0, 0.1, sedan_mp, Road(), LongitudinalGains(kp=0.0, ki=0.0))
+    assert free.accel == pytest.approx(-8.0) and free.brake > cmd.brake

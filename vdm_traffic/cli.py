@@ -196,6 +196,26 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from vdm_traffic.compare import compare
+
+    try:
+        result = compare(Path(args.scenario), Path(args.out), duration=args.duration, progress=not args.quiet,
+                         record_traffic=args.record_traffic)
+    except RuntimeError as err:  # a child run crashed: its reason, one line
+        print(f"vdm-traffic: compare failed: {str(err).splitlines()[0] if str(err) else err!r}", file=sys.stderr)
+        return 1
+    print(f"compare: {'ok' if result.ok else 'a run did not finish cleanly'} -> {result.report}")
+    return 0 if result.ok else 1
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from vdm_traffic.report import write_report
+
+    print(f"wrote {write_report(Path(args.dir))}")
+    return 0
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     if args.what == "scenario":
         from vdm_traffic.scenario import scenario_schema
@@ -243,6 +263,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gui", action="store_true", help="watch in sumo-gui (socket TraCI; slower)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("compare", help="run a scenario kinematic then dynamic on identical traffic; metrics, "
+                                       "plots, report.md")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
+    p.add_argument("--quiet", action="store_true", help="no progress")
+    p.add_argument("--record-traffic", action="store_true",
+                   help="also write all vehicles' FCD (traffic_fcd.xml) to check the traffic is identical")
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("report", help="report.md with tables and PNGs for a batch, compare or run directory")
+    p.add_argument("dir", help="a batch, compare or run output directory")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("schema", help="print the JSON schema of a file format")
     p.add_argument("what", choices=["scenario", "vehicle"])

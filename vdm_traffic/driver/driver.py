@@ -69,6 +69,7 @@ class DriverMemory(NamedTuple):
     last_lane_change_end: float = -math.inf
     wish: int = 0  # SUMO's lane-change wish: +1 left, -1 right, 0 none
     wish_since: float = math.inf  # s, since when that wish holds
+    accel: float = 0.0  # m/s^2, the acceleration commanded last
 
 
 def lane_change_offset(lc: LaneChange | None, s: float) -> float:
@@ -124,7 +125,7 @@ def drive(
                           cfg.lateral, k_us, mp.cog_to_front)
     accel = (v_target - state.vx) / max(time_to_target, dt)
     lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
-                               cfg.longitudinal)
+                               cfg.longitudinal, memory.accel)
     wanted = Controls(lon.throttle, lon.brake, lat.steer)
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(wanted)
@@ -135,7 +136,8 @@ def drive(
     # no integral action while the reference itself moves (lane change): it would wind up
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
-                              memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since)
+                              memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since,
+                              lon.accel)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
 
 

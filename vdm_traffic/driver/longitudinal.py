@@ -26,12 +26,16 @@ class LongitudinalGains(BaseModel):
     integral_limit: float = Field(2.0, gt=0, description="anti-windup bound on the integral term, m/s^2")
     hold_speed: float = Field(0.1, gt=0, description="below this with a ~zero target the brake holds the car, m/s")
     hold_brake: float = Field(0.4, ge=0, le=1, description="brake used to hold the car at standstill")
+    max_jerk: float | None = Field(None, gt=0, description="limit on the change of the commanded acceleration, "
+                                   "m/s^3 (default none: SUMO's Krauss intention itself jumps; 15 halves the jerk "
+                                   "RMS behind a sigma 0.5 leader and doubles the speed-tracking error)")
 
 
 class LongitudinalCommand(NamedTuple):
     throttle: float
     brake: float
     integral: float  # controller state: integral of the speed error, m/s * s, carried to the next call
+    accel: float  # m/s^2, the acceleration commanded (for the jerk limit of the next call)
 
 
 def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float:
@@ -50,13 +54,19 @@ def longitudinal_command(
     mp: ModelParams,
     road: Road,
     gains: LongitudinalGains,
+    accel_before: float = 0.0,
 ) -> LongitudinalCommand:
-    """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2]."""
+    """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2];
+    the commanded acceleration moves from `accel_before` by at most max_jerk * dt."""
     if v_target <= gains.hold_speed and v <= gains.hold_speed:
-        return LongitudinalCommand(0.0, gains.hold_brake, 0.0)  # stand still: hold, no creep
+        return LongitudinalCommand(0.0, gains.hold_brake, 0.0, 0.0)  # stand still: hold, no creep
     error = v_target - v
     ki_term = gains.ki * integral
     accel = accel_target + gains.kp * error + ki_term
+    if gains.max_jerk is not None:
+        step = gains.max_jerk * dt
+        accel = accel_before + (step if accel - accel_before > step else -step if accel - accel_before < -step
+                                else accel - accel_before)
     force = required_force(v, accel, mp, road)
     if force >= 0.0:
         drive_max = max_drive_force(v, gear, mp, FloatOps)
@@ -66,4 +76,4 @@ def longitudinal_command(
     saturated = throttle > 1.0 or brake > 1.0
     if not saturated and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond
-    return LongitudinalCommand(min(throttle, 1.0), min(brake, 1.0), integral)
+    return LongitudinalCommand(min(throttle, 1.0), min(brake, 1.0), integral, accel)
