@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import math
@@ -13,6 +12,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from vdm_traffic import __version__
+from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
 from vdm_traffic.errors import InputError
 
 EXIT_BAD_INPUT = 2
@@ -125,40 +125,6 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
     return 0
 
 
-@contextlib.contextmanager
-def _sumo_messages_to_log_only():
-    """SUMO prints its warnings to the process's stderr as well as to sumo.log: keep the console
-    for our progress and summary. Yields a stream on the real stderr."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    console = os.fdopen(os.dup(saved), "w", buffering=1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    os.close(devnull)
-    try:
-        yield console
-    finally:
-        sys.stderr.flush()
-        os.dup2(saved, 2)
-        os.close(saved)
-        console.close()
-
-
-def _progress_bar(enabled: bool, stream):
-    if not enabled:
-        return None, lambda: None
-    from tqdm import tqdm
-
-    bar = tqdm(total=100.0, unit="%", bar_format="{l_bar}{bar}| {n:.0f}% sim [{elapsed}<{remaining}]",
-               file=stream, disable=None)
-
-    def update(done: float, total: float) -> None:
-        bar.n = min(100.0, 100.0 * done / total)
-        bar.refresh()
-
-    return update, bar.close
-
-
 def _one_line(summary: dict[str, Any], out: Path) -> str:
     parts = []
     for ego, m in summary["egos"].items():
@@ -181,8 +147,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {out}: exists and is not a directory")
     if args.gui and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
-    with _sumo_messages_to_log_only() as console:
-        update, close = _progress_bar(not args.quiet, console)
+    with sumo_messages_to_log_only() as console:
+        update, close = progress_bar(not args.quiet, console)
         try:
             result = CoSimulation(scn, out, gui=args.gui, progress=update).run()
         except KeyboardInterrupt:
