@@ -182,6 +182,17 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from vdm_traffic.batch import describe, run_batch
+
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    result = run_batch(Path(args.matrix), Path(args.out), workers=args.workers, executor=args.executor,
+                       address=args.address, resume=args.resume, progress=not args.quiet)
+    print(describe(result))
+    return 0 if result.failed == 0 else 1
+
+
 def _cmd_schema(args: argparse.Namespace) -> int:
     if args.what == "scenario":
         from vdm_traffic.scenario import scenario_schema
@@ -239,6 +250,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-traffic", action="store_true",
                    help="also write all vehicles' FCD (traffic_fcd.xml) to check the traffic is identical")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("batch", help="run a matrix: scenarios x vehicles x seeds x modes x sweeps, in worker "
+                                     "processes (or on Ray); results.parquet/.csv")
+    p.add_argument("matrix", metavar="MATRIX.toml", help="matrix file (docs/batch.md)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--executor", choices=["process", "ray"], default="process",
+                   help="local processes (default) or a Ray cluster (pip install 'vdm-traffic[cluster]')")
+    p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster address (default: local Ray)")
+    p.add_argument("--resume", action="store_true", help="skip runs already complete, redo missing or failed ones")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_batch)
 
     p = sub.add_parser("report", help="report.md with tables and PNGs for a batch, compare or run directory")
     p.add_argument("dir", help="a batch, compare or run output directory")
