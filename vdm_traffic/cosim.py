@@ -369,7 +369,7 @@ class CoSimulation:
                     length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
                     memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
                                              hint=proj.segment, s=proj.s, lat_integral=0.0)
-            elif path is None or (on_normal_lane and sumo.lane_edge(r.lane) not in self._edges(sumo, path)):
+            elif path is None or (on_normal_lane and sumo.lane_edge(r.lane) not in path.edges):
                 # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
                 path = self._path_from(sumo, run, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
                 memory = memory._replace(hint=None)
@@ -389,10 +389,6 @@ class CoSimulation:
         if target not in best or lane not in best:
             return False
         return best[target].length >= min(best[lane].length, ahead + 100.0)
-
-    @staticmethod
-    def _edges(sumo: Sumo, path: LanePath) -> set[str]:
-        return {sumo.lane_edge(lane) for lane in path.lanes}
 
     def _path_from(self, sumo: Sumo, run: EgoRun, lane: str, route_index: int, ahead: float,
                    best=None) -> LanePath:

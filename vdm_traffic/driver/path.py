@@ -43,6 +43,7 @@ class LanePath:
         if len(pts) < 2:
             raise ValueError(f"path through {list(lanes)} has no length")
         self.lanes = tuple(lanes)
+        self.edges: frozenset[str] = frozenset()  # the edges of `lanes` (set by build_path)
         self.lane_starts = tuple(lane_starts)  # s at which each lane begins
         self.xs = [p[0] for p in pts]
         self.ys = [p[1] for p in pts]
@@ -240,7 +241,9 @@ def build_path(net: LaneNetwork, lanes: Sequence[str], chord: float = 2.0) -> La
         starts.append(s)
         s += _shape_length(shape)
         points.extend(shape)
-    return LanePath(lanes, points, starts, chord)
+    path = LanePath(lanes, points, starts, chord)
+    path.edges = frozenset(net.lane_edge(lane) for lane in lanes)
+    return path
 
 
 def _shape_length(shape: Sequence[tuple[float, float]]) -> float:
