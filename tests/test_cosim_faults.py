@@ -37,7 +37,7 @@ def test_teleported_ego_ends_the_run_with_the_recording_kept(tmp_path):
 
 
 def test_removed_ego_is_detected(tmp_path):
-    code = f"""
+    code = """
 import sys
 from pathlib import Path
 import vdm_traffic.cosim as C

@@ -99,7 +99,7 @@ def test_grade_slows_an_underpowered_car_as_the_power_balance_says(tmp_path):
     full = climb & (c["throttle"] > 0.99)
     assert full.sum() > 50, "the weak car should need full throttle on the climb"
     p = with_overrides(load_preset("city-car"), {"torque_curve": weak})
-    t, v, gear = c["t"][full], c["vx"][full], c["gear"][full] - 1
+    v, gear = c["vx"][full], c["gear"][full] - 1
     alpha = c["grade"][full]
 
     def drive_full(v, g):  # independent of the code's tables: np.interp on the file's curve, SI

@@ -95,7 +95,7 @@ def test_red_light_stop_wait_go_no_creep_no_rollback(dynamic_runs):
     """Urban grid: the ego stops at a red light, waits, and goes; never creeps or rolls back."""
     _, out = dynamic_runs["urban_grid"]
     c = trajectory(out, "ego")
-    t, v = c["t"], c["vx"]
+    v = c["vx"]
     assert np.all(v >= 0.0)
     stopped = v == 0.0
     assert stopped.sum() * 0.1 >= 5.0, "the ego never waited at a light"

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from conftest import vehicle
 from vdm_traffic import maneuvers
 from vdm_traffic.vehicle.backend import ArrayOps, FloatOps
 from vdm_traffic.vehicle.dynamics import full_load_torque, max_drive_force

@@ -89,7 +89,7 @@ def main() -> int:
                 best[workers] = (wall, res)
         scaling.append(_machine_scaling())
     (w1, r1), (w2, r2) = best[1], best[2]
-    print(f"machine, 2 CPU-bound processes vs 1 (ceiling for any speedup here): "
+    print("machine, 2 CPU-bound processes vs 1 (ceiling for any speedup here): "
           + ", ".join(f"{x:.2f}x" for x in scaling))
     print(f"speedup 2 vs 1 workers (best of {args.repeat}): {w1 / w2:.2f}x (target >= 1.85x on 2 cores)")
     later = [r for res in (r1, r2) for r in res.records if r.worker_run > 1]

@@ -132,7 +132,7 @@ def step_steer(mp: ModelParams, speed: float, steer: float, duration: float = 6.
         return Controls(*pedals(s), u)
 
     tab = simulate(mp, _start(speed, mp), driver, duration, dt, road)
-    t, r, delta = tab["t"], tab["yaw_rate"], tab["delta"]
+    t, r = tab["t"], tab["yaw_rate"]
     last = t >= t[-1] - 1.0
     r_ss = float(np.mean(r[last]))
     d_ss = steer * mp.max_steer

@@ -665,7 +665,7 @@ def _distribution_plots(rows: list[dict[str, Any]], metrics: Sequence[str], unit
         ax.hist(vals, bins=max(5, min(30, len(vals))), color=MODE_COLOURS["dynamic"], edgecolor="0.2")
         ax.axvline(0.0, color="grey", lw=1.0)
         unit = units.get(name)
-        ax.set(xlabel=f"dynamic - kinematic" + (f" [{unit}]" if unit else ""), ylabel="pairs",
+        ax.set(xlabel="dynamic - kinematic" + (f" [{unit}]" if unit else ""), ylabel="pairs",
                title=f"{name}: dynamic - kinematic ({len(vals)} pairs)")
         paths.append(_finish(fig, [ax], plot_dir / f"delta_{name}.png"))
     return paths
