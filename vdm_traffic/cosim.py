@@ -139,6 +139,11 @@ class CoSimulation:
         self._stacked: dict[tuple[str, ...], ModelParams] = {}
         self._lane_lengths: dict[str, float] = {}
         self._sumo: Sumo | None = None
+        road = scenario.spec.road
+        tau = road.grade_filter_time
+        self._grade_gain = min(self.dt / tau, 1.0) if tau > 0 else 1.0  # first-order low-pass per step
+        self._max_grade, self._bank, self._friction = road.max_grade, road.bank, road.friction
+        self._curve_accel, self._curve_decel = self.cfg.curve_lateral_accel, self.cfg.curve_decel
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -206,7 +211,7 @@ class CoSimulation:
     def _before_step(self, sumo: Sumo, run: EgoRun, t: float) -> bool:
         """Read SUMO, record the row for now; in dynamic mode prepare the step. True: drive it."""
         try:
-            r = sumo.read(run.id)
+            r = sumo.read(run.id, motion=not self.dynamic)
         except SumoError:
             if sumo.exists(run.id):
                 raise
@@ -221,13 +226,12 @@ class CoSimulation:
         if not self.dynamic:
             return False
         # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
-        tau = self.scn.spec.road.grade_filter_time
-        run.grade += (self._clamp_grade(r.slope) - run.grade) * (min(self.dt / tau, 1.0) if tau > 0 else 1.0)
+        run.grade += (self._clamp_grade(r.slope) - run.grade) * self._grade_gain
         run.road = self._road(run, r.edge)
         self._update_path(sumo, run, r, t)
         v_sumo = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
                                    run.cf_decel, self.dt)
-        cap = run.path.speed_cap(run.memory.s, self.cfg.curve_lateral_accel, self.cfg.curve_decel)
+        cap = run.path.speed_cap(run.memory.s, self._curve_accel, self._curve_decel)
         run.curve_limited = cap < v_sumo
         run.v_target = min(v_sumo, cap)
         return True
@@ -293,12 +297,11 @@ class CoSimulation:
         return remaining <= reach  # the next step would pass the end
 
     def _road(self, run: EgoRun, edge: str) -> Road:
-        road = self.scn.spec.road
-        return Road(run.grade, road.bank.get(edge, 0.0), road.friction.get(edge, 0.0))
+        return Road(run.grade, self._bank.get(edge, 0.0), self._friction.get(edge, 0.0))
 
     def _clamp_grade(self, slope: float) -> float:
-        g = self.scn.spec.road.max_grade
-        return max(-g, min(g, slope))
+        g = self._max_grade
+        return -g if slope < -g else g if slope > g else slope
 
     def _advance(self, sumo: Sumo, runs: list[EgoRun], t: float) -> None:
         """Driver and vehicle model over one SUMO step for all driving egos, then push their poses.
@@ -329,7 +332,7 @@ class CoSimulation:
                     run.forces = Forces(*(float(f[i]) for f in forces))
         for run in runs:
             st = run.state
-            if not all(math.isfinite(v) for v in st[:6]):
+            if not math.isfinite(st.x + st.y + st.yaw + st.vx + st.vy + st.yaw_rate):
                 raise SumoError(f"ego {run.id!r}: vehicle state became non-finite at t = {t:.2f} s")
             sumo.move(run.id, *front_from_cog(st.x, st.y, st.yaw, run.mp.cog_to_front), st.yaw)
 

@@ -204,7 +204,9 @@ class Sumo:
         self._v.setLaneChangeMode(veh, LANE_CHANGE_MODE_WISH_ONLY)
 
     # -- per-step reads --------------------------------------------------------------------
-    def read(self, veh: str, leader_range: float = 250.0) -> EgoReading:
+    def read(self, veh: str, leader_range: float = 250.0, motion: bool = True) -> EgoReading:
+        """The vehicle's state in SUMO. motion=False skips heading, speed and acceleration (nan):
+        for an ego whose motion the model knows."""
         v = self._v
         try:
             x, y, z = v.getPosition3D(veh)
@@ -231,9 +233,13 @@ class Sumo:
             wants_left = bool(left & LCA_STRATEGIC) or not right & LCA_STRATEGIC
             wants_right = not wants_left
         state = left if wants_left else (right if wants_right else 0)
+        if motion:
+            yaw, speed, accel = yaw_from_sumo_angle(v.getAngle(veh)), v.getSpeed(veh), v.getAcceleration(veh)
+        else:
+            yaw = speed = accel = math.nan
         return EgoReading(
-            x, y, z, yaw_from_sumo_angle(v.getAngle(veh)), v.getSpeed(veh), v.getAcceleration(veh),
-            lane, v.getLaneIndex(veh) if lane else -1, v.getRoadID(veh),
+            x, y, z, yaw, speed, accel,
+            lane, v.getLaneIndex(veh) if lane else -1, self.lane_edge(lane) if lane else v.getRoadID(veh),
             v.getLanePosition(veh) if lane else math.nan,
             v.getLateralLanePosition(veh) if lane else math.nan,
             math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
