@@ -1,4 +1,4 @@
-"""The same code runs one vehicle (floats) or a batch (arrays); both shapes agree."""
+"""Vehicle model: the same code runs one vehicle (floats) or a batch (arrays); both shapes agree."""
 
 from __future__ import annotations
 
