@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from vdm_traffic.errors import InputError
-from vdm_traffic.metrics import (METRIC_UNITS, EmergencyBraking, Metric, basic_metrics, ego_metrics, metrics_row,
+from vdm_traffic.metrics import (METRIC_UNITS, EmergencyBraking, Metric, ego_metrics, metrics_row,
                                  parse_emergency_brakings, run_metrics)
 from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder
 
@@ -174,8 +174,6 @@ def test_lateral_offset_excludes_junction_and_lane_change_rows():
     m = ego_metrics(cols, DT)
     assert m["lateral_offset_max_m"].value == pytest.approx(0.1)
     assert m["lateral_offset_rms_m"].value == pytest.approx(0.1)
-    base = basic_metrics(cols, DT)
-    assert m["lateral_offset_rms_m"].value == base["lateral_offset_rms_m"]
     all_junction = ego_metrics(straight(n, 10.0, in_junction=True), DT)
     assert not all_junction["lateral_offset_rms_m"].valid and all_junction["lateral_offset_rms_m"].note
 
@@ -277,14 +275,6 @@ def test_too_few_rows_give_invalid_metrics(n):
     else:
         assert m["accel_long_max_mps2"].valid  # one row still has an acceleration
     assert all(v is None for k, v in metrics_row(m).items() if not m[k].valid)
-
-
-def test_basic_metrics_agree():
-    cols = straight(120, 12.0, ax=np.linspace(0, 1, 120), lateral_offset=0.05)
-    m, base = ego_metrics(cols, DT), basic_metrics(cols, DT)
-    for name in ("travel_time_s", "distance_m", "mean_speed_mps", "speed_error_rms_mps", "speed_error_max_mps",
-                 "lateral_offset_rms_m", "lateral_offset_max_m"):
-        assert m[name].value == pytest.approx(base[name]), name
 
 
 # -- run directories ---------------------------------------------------------------------------------

@@ -27,9 +27,9 @@ import numpy as np
 from vdm_traffic import __version__
 from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
 from vdm_traffic.driver.longitudinal import required_force
-from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
+from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.maneuvers import gear_for_speed
-from vdm_traffic.metrics import basic_metrics, finite
+from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
 from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder, write_fcd, write_json
 from vdm_traffic.scenario import Ego, Scenario
 from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
@@ -100,7 +100,6 @@ class EgoRun:
     prev_yaw: float | None = None
     delay_line: Any = None
     collisions: list[dict[str, Any]] = field(default_factory=list)
-    teleports: int = 0
     steps: int = 0
 
     @property
@@ -255,7 +254,6 @@ class CoSimulation:
             self.events.append({"event": "teleport", "t": t, "vehicle": vid})
             run = self.by_id.get(vid)
             if run is not None and run.status == "active":
-                run.teleports += 1
                 sumo.remove(run.id)
                 _end(run, "teleported", t)
         for vid in ev.arrived:
@@ -425,8 +423,7 @@ class CoSimulation:
         length = self._lane_lengths.get(lane)
         if length is None:
             shape = self._sumo.lane_shape(lane)
-            length = self._lane_lengths[lane] = sum(math.hypot(b[0] - a[0], b[1] - a[1])
-                                                    for a, b in zip(shape, shape[1:]))
+            length = self._lane_lengths[lane] = shape_length(shape)
         return length
 
     def _in_junction(self, lane: str) -> bool:
@@ -468,18 +465,19 @@ class CoSimulation:
         table = self.recorder.table()
         atomic_write(self.out_dir / "trajectory.parquet", lambda tmp: pq.write_table(table, tmp))
         if self.scn.spec.output.fcd:
-            write_fcd(self.out_dir / "fcd.xml", self.recorder.rows,
-                      {r.id: r.mp.cog_to_front for r in self.runs}, {r.id: r.ego.vehicle.length for r in self.runs})
+            write_fcd(self.out_dir / "fcd.xml", self.recorder.rows, {r.id: r.mp.cog_to_front for r in self.runs})
         cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in TRAJECTORY_COLUMNS}
+        log = self.out_dir / "sumo.log"
+        emergency = parse_emergency_brakings(log.read_text(errors="replace")) if log.is_file() else None
         egos = {}
         for run in self.runs:
             mine = cols["ego"] == run.id
             per = {name: values[mine] for name, values in cols.items()}
-            m = basic_metrics(per, self.dt)
+            m = metrics_row(ego_metrics(per, self.dt, self.events, emergency, run.id))
             egos[run.id] = {
                 "end_reason": run.end_reason, "depart_time": run.depart_time, "end_time": finite(run.end_time),
-                "vehicle": run.ego.vehicle.name, "collisions": len(run.collisions), "teleports": run.teleports,
-                "collision_events": run.collisions, **{k: finite(v) for k, v in m.items()},
+                "vehicle": run.ego.vehicle.name, "rows": int(mine.sum()), "collision_events": run.collisions,
+                **{k: finite(v) for k, v in m.items()},
             }
         summary = {
             "scenario": str(self.scn.path),

@@ -63,29 +63,6 @@ def speed_tracking_mask(cols: Mapping[str, np.ndarray]) -> np.ndarray:
             & ~curve)
 
 
-def basic_metrics(cols: Mapping[str, np.ndarray], step_length: float) -> dict[str, Any]:
-    """The summary.json figures for one ego."""
-    t = cols["t"]
-    if t.size == 0:
-        return {"lateral_offset_rms_m": None, "lateral_offset_max_m": None, "speed_error_rms_mps": None,
-                "travel_time_s": None, "distance_m": None}
-    lane = lane_keeping_mask(cols)
-    offsets = cols["lateral_offset"][lane]
-    track = speed_tracking_mask(cols)
-    speed_err = (cols["vx"] - cols["v_desired"])[track]
-    dist = float(np.sum(np.hypot(np.diff(cols["x"]), np.diff(cols["y"])))) if t.size > 1 else 0.0
-    return {
-        "lateral_offset_rms_m": _rms(offsets),
-        "lateral_offset_max_m": _max_abs(offsets),
-        "speed_error_rms_mps": _rms(speed_err),
-        "speed_error_max_mps": _max_abs(speed_err),
-        "travel_time_s": float(t[-1] - t[0]),
-        "distance_m": dist,
-        "mean_speed_mps": dist / float(t[-1] - t[0]) if t[-1] > t[0] else None,
-        "rows": int(t.size),
-    }
-
-
 def finite(value: Any) -> Any:
     """JSON-safe: NaN/inf become None."""
     if isinstance(value, float) and not math.isfinite(value):

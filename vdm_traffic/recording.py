@@ -90,7 +90,7 @@ class Recorder:
         return pa.table(arrays)
 
 
-def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float], lengths: dict[str, float]) -> Path:
+def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float]) -> Path:
     """The egos' trajectories in SUMO's FCD format (front-bumper positions, SUMO angles), for sumolib and sumo-gui."""
     import math
     from xml.sax.saxutils import quoteattr

@@ -191,7 +191,7 @@ def plan_lanes(net: LaneNetwork, start_lane: str, route: Sequence[str], route_in
     """
     preferred = set(preferred)
     lanes = [start_lane]
-    length = _shape_length(net.lane_shape(start_lane))
+    length = shape_length(net.lane_shape(start_lane))
     edge_index = _edge_index(route, net.lane_edge(start_lane), route_index)
     current = start_lane
     while length < min_length:
@@ -212,7 +212,7 @@ def plan_lanes(net: LaneNetwork, start_lane: str, route: Sequence[str], route_in
             chain = _through_junction(net, via, nxt)
         for lane in chain:
             lanes.append(lane)
-            length += _shape_length(net.lane_shape(lane))
+            length += shape_length(net.lane_shape(lane))
         current = chain[-1]
         if not current.startswith(":"):
             edge_index = _edge_index(route, net.lane_edge(current), edge_index)
@@ -239,14 +239,15 @@ def build_path(net: LaneNetwork, lanes: Sequence[str], chord: float = 2.0) -> La
         if points:
             s += math.hypot(shape[0][0] - points[-1][0], shape[0][1] - points[-1][1])
         starts.append(s)
-        s += _shape_length(shape)
+        s += shape_length(shape)
         points.extend(shape)
     path = LanePath(lanes, points, starts, chord)
     path.edges = frozenset(net.lane_edge(lane) for lane in lanes)
     return path
 
 
-def _shape_length(shape: Sequence[tuple[float, float]]) -> float:
+def shape_length(shape: Sequence[tuple[float, float]]) -> float:
+    """Length [m] of a polyline (a lane shape)."""
     return sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(shape, shape[1:]))
 
 
