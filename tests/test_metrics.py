@@ -178,6 +178,25 @@ def test_lateral_offset_excludes_junction_and_lane_change_rows():
     assert not all_junction["lateral_offset_rms_m"].valid and all_junction["lateral_offset_rms_m"].note
 
 
+def test_lateral_offset_excludes_full_lock_and_lane_start_clamp():
+    """Near full steering lock (+-1 s) the lane is tighter than the car turns; at lane_pos 0 SUMO
+    clamps the position and measures the offset off the lane's extension."""
+    n = 150
+    off = np.full(n, 0.1)
+    steer = np.zeros(n)
+    steer[60:65] = 1.0  # full lock for 0.5 s: rows 50..74 are excluded (+-1 s)
+    off[51:74] = 0.9
+    lane_pos = 10.0 + np.arange(n, dtype=float)
+    lane_pos[100] = 0.0  # the first row on a new lane, clamped
+    off[100] = -1.2
+    cols = straight(n, 10.0, lateral_offset=off, steer=steer, lane_pos=lane_pos)
+    m = ego_metrics(cols, DT)
+    assert m["lateral_offset_max_m"].value == pytest.approx(0.1)
+    off[45] = 0.6  # outside the +-1 s window: counted
+    m = ego_metrics(straight(n, 10.0, lateral_offset=off, steer=steer, lane_pos=lane_pos), DT)
+    assert m["lateral_offset_max_m"].value == pytest.approx(0.6)
+
+
 def test_speed_error_uses_the_tracking_mask():
     n = 100
     vd = np.full(n, 10.0)

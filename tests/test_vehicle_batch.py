@@ -8,7 +8,7 @@ import pytest
 from vdm_traffic.vehicle.dynamics import derivatives
 from vdm_traffic.vehicle.integrate import step
 from vdm_traffic.vehicle.params import load_preset, preset_names
-from vdm_traffic.vehicle.state import (Controls, Road, VehicleState, compile_params, stack_params, stack_states,
+from vdm_traffic.vehicle.state import (Controls, Road, VehicleState, compile_params, stack_fields, stack_params, stack_states,
                                        unstack_state)
 
 
@@ -22,10 +22,6 @@ def _cases(n):
     return states, controls, roads
 
 
-def _stack(items, cls):
-    return cls(*(np.array(col) for col in zip(*items)))
-
-
 @pytest.mark.parametrize("heterogeneous", [False, True])
 def test_batch_matches_single(heterogeneous):
     names = preset_names()
@@ -35,7 +31,7 @@ def test_batch_matches_single(heterogeneous):
               for i in range(n)]
     states = [s._replace(gear=min(s.gear, p.top_gear)) for s, p in zip(states, params)]
     batch_params = stack_params(params) if heterogeneous else params[0]
-    bs, bc, br = stack_states(states), _stack(controls, Controls), _stack(roads, Road)
+    bs, bc, br = stack_states(states), stack_fields(Controls, controls), stack_fields(Road, roads)
     for _ in range(30):
         bs, bf = step(bs, bc, batch_params, br, 0.1)
     assert bs.vx.shape == (n,)
@@ -50,7 +46,7 @@ def test_batch_matches_single(heterogeneous):
 
 def test_derivatives_batch_shape(sedan_mp):
     states, controls, roads = _cases(5)
-    d, f = derivatives(stack_states(states), _stack(controls, Controls), sedan_mp, _stack(roads, Road))
+    d, f = derivatives(stack_states(states), stack_fields(Controls, controls), sedan_mp, stack_fields(Road, roads))
     for i in range(5):
         d1, f1 = derivatives(states[i], controls[i], sedan_mp, roads[i])
         np.testing.assert_allclose([v[i] for v in d], list(d1), rtol=1e-12, atol=1e-12)

@@ -36,30 +36,22 @@ def main() -> None:
     road = Road()
     n_sub = substeps(args.dt)
 
-    single = VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 3)
-    controls = Controls(0.3, 0.0, 0.05)
-    outer = 2000
+    def per_substep(state: VehicleState, controls: Controls, outer: int) -> float:
+        """Best-of wall time per substep of `outer` outer steps from `state`, s."""
+        def run():
+            s = state
+            for _ in range(outer):
+                s, _ = step(s, controls, mp, road, args.dt)
+        return best_of(args.repeat, run) / (outer * n_sub)
 
-    def run_single():
-        s = single
-        for _ in range(outer):
-            s, _ = step(s, controls, mp, road, args.dt)
-
-    t_single = best_of(args.repeat, run_single) / (outer * n_sub)
+    t_single = per_substep(VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 3), Controls(0.3, 0.0, 0.05), 2000)
 
     n = args.batch
     rng = np.random.default_rng(0)
     batch = VehicleState(np.zeros(n), np.zeros(n), np.zeros(n), rng.uniform(5, 35, n), np.zeros(n), np.zeros(n),
                          np.full(n, 3))
     bcontrols = Controls(rng.uniform(0, 1, n), np.zeros(n), rng.uniform(-0.1, 0.1, n))
-    outer_b = 20
-
-    def run_batch():
-        s = batch
-        for _ in range(outer_b):
-            s, _ = step(s, bcontrols, mp, road, args.dt)
-
-    t_batch = best_of(args.repeat, run_batch) / (outer_b * n_sub)
+    t_batch = per_substep(batch, bcontrols, 20)
     print(f"outer step {args.dt} s = {n_sub} substeps")
     print(f"single vehicle (floats):   {t_single * 1e6:8.2f} us per substep   "
           f"({1 / t_single / 1e6:.3f} M vehicle-substeps/s)")

@@ -26,19 +26,19 @@ import numpy as np
 
 from vdm_traffic import __version__
 from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
-from vdm_traffic.driver.longitudinal import required_force
-from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
+from vdm_traffic.driver.longitudinal import road_load
+from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
-from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder, write_fcd, write_json
+from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder, write_fcd, write_json, write_table
 from vdm_traffic.scenario import Ego, Scenario
 from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
 from vdm_traffic.vehicle.backend import FloatOps
-from vdm_traffic.vehicle.dynamics import derivatives, max_drive_force
-from vdm_traffic.vehicle.integrate import step as vehicle_step
+from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm, max_drive_force
+from vdm_traffic.vehicle.integrate import step as vehicle_step, substeps
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params,
-                                       stack_params, stack_states, unstack_state)
+                                       stack_fields, stack_params, stack_states, unstack_state)
 
 PATH_AHEAD_TIME = 8.0  # s of driving the reference path covers (at least PATH_AHEAD_MIN m)
 PATH_AHEAD_MIN = 120.0  # m
@@ -49,8 +49,12 @@ BATCH_MIN_EGOS = 40
 JUNCTION_LANE_LENGTH = 10.0  # m: shorter normal lanes count as part of the junction around them
 
 
-def _stack(cls, items: list) -> Any:
-    return cls(*(np.array(col, dtype=float) for col in zip(*items)))
+def _in_junction(sumo: Sumo, lane: str) -> bool:
+    """On a junction-internal lane, or a connector lane shorter than JUNCTION_LANE_LENGTH between
+    two junctions (OSM-derived nets split junction clusters into such lanes)."""
+    if lane.startswith(":"):
+        return True
+    return bool(lane) and sumo.lane_length(lane) < JUNCTION_LANE_LENGTH
 
 
 def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float) -> float:
@@ -136,8 +140,6 @@ class CoSimulation:
         self.events: list[dict[str, Any]] = []
         self.steps = 0
         self._stacked: dict[tuple[str, ...], ModelParams] = {}
-        self._lane_lengths: dict[str, float] = {}
-        self._sumo: Sumo | None = None
         road = scenario.spec.road
         tau = road.grade_filter_time
         self._grade_gain = min(self.dt / tau, 1.0) if tau > 0 else 1.0  # first-order low-pass per step
@@ -152,7 +154,7 @@ class CoSimulation:
         sumo: Sumo | None = None
         failure: str | None = None
         try:
-            sumo = self._sumo = Sumo(self.scn.sumo_args(log), gui=self.gui)
+            sumo = Sumo(self.scn.sumo_args(log), gui=self.gui)
             self.sumo_version = sumo.version()
             self._insert_egos(sumo)
             end = self.scn.end - 1e-9
@@ -169,7 +171,7 @@ class CoSimulation:
             t = sumo.time
             for run in self.runs:  # the last row of each ego still driving
                 if run.status == "active" and sumo.exists(run.id):
-                    self._record(run, sumo.read(run.id), t)
+                    self._record(sumo, run, sumo.read(run.id), t)
                 _end(run, "duration" if run.status == "active" else "not departed", t)
         except KeyboardInterrupt:
             failure = "interrupted"
@@ -217,11 +219,11 @@ class CoSimulation:
             _end(run, "removed", t)  # by SUMO or another client, with no event we know of
             return False
         if self.dynamic and self._arrived(sumo, run, r):
-            self._record(run, r, t)
+            self._record(sumo, run, r, t)
             sumo.remove(run.id)
             _end(run, "arrived", t)
             return False
-        self._record(run, r, t)
+        self._record(sumo, run, r, t)
         if not self.dynamic:
             return False
         # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
@@ -308,7 +310,7 @@ class CoSimulation:
         batch (below BATCH_MIN_EGOS, one float integration per ego is faster).
         """
         cfg, dt = self.cfg, self.dt
-        n = max(1, math.ceil(dt / cfg.control_period - 1e-9))
+        n = substeps(dt, cfg.control_period)
         h = dt / n
         for j in range(n):
             actions = []
@@ -322,8 +324,8 @@ class CoSimulation:
                     run.state, run.forces = vehicle_step(run.state, run.controls, run.mp, run.road, h,
                                                          cfg.max_substep)
             else:
-                states, forces = vehicle_step(stack_states([r.state for r in runs]), _stack(Controls, actions),
-                                              self._batch_params(runs), _stack(Road, [r.road for r in runs]), h,
+                states, forces = vehicle_step(stack_states([r.state for r in runs]), stack_fields(Controls, actions),
+                                              self._batch_params(runs), stack_fields(Road, [r.road for r in runs]), h,
                                               cfg.max_substep)
                 for i, run in enumerate(runs):
                     run.state = unstack_state(states, i)
@@ -349,7 +351,6 @@ class CoSimulation:
             memory = memory._replace(lane_change=None, last_lane_change_end=t)
         on_normal_lane = bool(r.lane) and not r.lane.startswith(":")
         path = run.path
-        front = front_from_cog(state.x, state.y, state.yaw, run.mp.cog_to_front)
         wish = r.lane_change_wish
         if wish != memory.wish:
             memory = memory._replace(wish=wish, wish_since=t)
@@ -366,7 +367,7 @@ class CoSimulation:
                     candidate = self._path_from(sumo, run, target_lane, r.route_index, ahead + r.lane_pos,
                                                 best.get(target_lane))
                     path = candidate
-                    proj = path.project(*front)
+                    proj = path.project(*front_from_cog(state.x, state.y, state.yaw, run.mp.cog_to_front))
                     length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
                     memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
                                              hint=proj.segment, s=proj.s, lat_integral=0.0)
@@ -403,7 +404,7 @@ class CoSimulation:
         return build_path(sumo, lanes)
 
     # -- recording -------------------------------------------------------------------------
-    def _record(self, run: EgoRun, r: EgoReading, t: float) -> None:
+    def _record(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
         mp = run.mp
         if self.dynamic:
             s, f, c = run.state, run.forces, run.controls
@@ -416,22 +417,8 @@ class CoSimulation:
             lane_change = curve = False
         run.steps += 1
         self.recorder.add((t, run.id, *row_state, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
-                           r.leader, r.gap, r.leader_speed, r.slope, run.grade, self._in_junction(r.lane),
+                           r.leader, r.gap, r.leader_speed, r.slope, run.grade, _in_junction(sumo, r.lane),
                            lane_change, curve))
-
-    def _sumo_lane_length(self, lane: str) -> float:
-        length = self._lane_lengths.get(lane)
-        if length is None:
-            shape = self._sumo.lane_shape(lane)
-            length = self._lane_lengths[lane] = shape_length(shape)
-        return length
-
-    def _in_junction(self, lane: str) -> bool:
-        """On a junction-internal lane, or a connector lane shorter than JUNCTION_LANE_LENGTH
-        between two junctions (OSM-derived nets split junction clusters into such lanes)."""
-        if lane.startswith(":"):
-            return True
-        return bool(lane) and self._sumo_lane_length(lane) < JUNCTION_LANE_LENGTH
 
     def _kinematic_row(self, run: EgoRun, r: EgoReading) -> tuple:
         """SUMO drives: the same columns, derived (inverse model for pedals and forces)."""
@@ -443,27 +430,22 @@ class CoSimulation:
         run.grade = self._clamp_grade(r.slope)
         road = self._road(run, r.edge)
         gear = gear_for_speed(v, mp)
-        need = required_force(v, a, mp, road)
+        f_aero, f_roll, f_grade = road_load(v, mp, road)
+        need = mp.mass * a + f_aero + f_roll + f_grade  # inverse model
         drive_max = max_drive_force(v, gear, mp, FloatOps)
         f_drive, f_brake = max(need, 0.0), max(-need, 0.0)
         throttle = min(f_drive / drive_max, 1.0) if drive_max > 0 else 0.0
         brake = min(f_brake / mp.brake_force, 1.0)
         delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
         ay = v * yaw_rate
-        rpm = max(mp.ratios[gear] * v / mp.wheel_radius, mp.omega_idle) * 60.0 / (2.0 * math.pi)
-        f_aero = mp.aero * v * v
-        f_roll = mp.rolling * mp.mass * 9.80665 * math.cos(road.grade)
-        f_grade = mp.mass * 9.80665 * math.sin(road.grade)
+        rpm = engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps)
         return (x, y, r.z, r.yaw, v, 0.0, yaw_rate, a, ay, throttle, brake, delta / mp.max_steer, delta, gear + 1,
                 rpm, f_drive, f_brake, f_aero, f_roll, f_grade, mp.mass * ay * mp.lr / mp.wheelbase,
                 mp.mass * ay * mp.lf / mp.wheelbase)
 
     def _write_outputs(self, wall: float, failure: str | None) -> dict[str, Any]:
-        from vdm_traffic.recording import atomic_write
-        import pyarrow.parquet as pq
-
         table = self.recorder.table()
-        atomic_write(self.out_dir / "trajectory.parquet", lambda tmp: pq.write_table(table, tmp))
+        write_table(table, self.out_dir / "trajectory.parquet")
         if self.scn.spec.output.fcd:
             write_fcd(self.out_dir / "fcd.xml", self.recorder.rows, {r.id: r.mp.cog_to_front for r in self.runs})
         cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in TRAJECTORY_COLUMNS}

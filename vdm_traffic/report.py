@@ -27,6 +27,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from vdm_traffic.errors import InputError
+from vdm_traffic.metrics import run_metrics
 from vdm_traffic.recording import atomic_write
 
 MODES = ("kinematic", "dynamic")
@@ -51,13 +52,6 @@ MAX_DIST_PLOTS = 6
 
 
 # -- metrics of run directories --------------------------------------------------------------
-
-def run_metrics(run_dir: Path) -> dict[str, dict[str, Any]]:
-    """vdm_traffic.metrics.run_metrics: {ego: {name: Metric(name, value, unit, valid, note)}}."""
-    from vdm_traffic.metrics import run_metrics as _run_metrics
-
-    return _run_metrics(Path(run_dir))
-
 
 def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))

@@ -38,10 +38,16 @@ class LongitudinalCommand(NamedTuple):
     accel: float  # m/s^2, the acceleration commanded (for the jerk limit of the next call)
 
 
+def road_load(v: float, mp: ModelParams, road: Road) -> tuple[float, float, float]:
+    """(F_aero, F_roll, F_grade) [N] at speed v: 0.5 rho A C_d v^2, f_r m g cos(alpha), m g sin(alpha)."""
+    weight = mp.mass * GRAVITY
+    return mp.aero * v * v, mp.rolling * weight * math.cos(road.grade), weight * math.sin(road.grade)
+
+
 def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float:
     """Wheel force [N] giving `accel` at speed v: m a + F_aero + F_roll + F_grade (inverse model)."""
-    weight = mp.mass * GRAVITY
-    return mp.mass * accel + mp.aero * v * v + mp.rolling * weight * math.cos(road.grade) + weight * math.sin(road.grade)
+    f_aero, f_roll, f_grade = road_load(v, mp, road)
+    return mp.mass * accel + f_aero + f_roll + f_grade
 
 
 def longitudinal_command(

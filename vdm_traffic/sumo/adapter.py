@@ -48,6 +48,20 @@ def sumo_binary(gui: bool = False) -> str:
     return str(Path(_sumo_pkg.SUMO_HOME) / "bin" / ("sumo-gui" if gui else "sumo"))
 
 
+def lane_change_wish(left: int, right: int) -> tuple[int, bool, bool]:
+    """(direction +1/-1/0, urgent, strategic) of the lane-change states getLaneChangeState(veh, +1)[0]
+    and (veh, -1)[0]: a wish SUMO would act on - that direction, not blocked, not outweighed by a
+    reason to stay (43 = stay|left|strategic|speedGain is a left wish for speed with a strategic
+    reason to stay: no wish). With wishes both ways the strategic one wins."""
+    wants_left = bool(left & LCA_LEFT) and not left & (LCA_BLOCKED | LCA_STAY)
+    wants_right = bool(right & LCA_RIGHT) and not right & (LCA_BLOCKED | LCA_STAY)
+    if wants_left and wants_right:
+        wants_left = bool(left & LCA_STRATEGIC) or not right & LCA_STRATEGIC
+        wants_right = not wants_left
+    state = left if wants_left else (right if wants_right else 0)
+    return (1 if wants_left else (-1 if wants_right else 0)), bool(state & LCA_URGENT), bool(state & LCA_STRATEGIC)
+
+
 class EgoReading(NamedTuple):
     """What SUMO says about one vehicle after a step (model frame and units)."""
 
@@ -119,6 +133,7 @@ class Sumo:
         self._lane_edge: dict[str, str] = {}
         self._lane_width: dict[str, float] = {}
         self._lane_count: dict[str, int] = {}
+        self._lengths: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
         self._open = True
 
@@ -224,15 +239,7 @@ class Sumo:
             right = v.getLaneChangeState(veh, -1)[0]
         else:
             left = right = 0
-        # a wish SUMO would act on: that direction, not blocked, not outweighed by a reason to stay
-        # (e.g. 43 = stay|left|strategic|speedGain: left for speed, but stay for the route)
-        wants_left = bool(left & LCA_LEFT) and not left & (LCA_BLOCKED | LCA_STAY)
-        wants_right = bool(right & LCA_RIGHT) and not right & (LCA_BLOCKED | LCA_STAY)
-        # one direction: a strategic wish (the route) wins over a discretionary one
-        if wants_left and wants_right:
-            wants_left = bool(left & LCA_STRATEGIC) or not right & LCA_STRATEGIC
-            wants_right = not wants_left
-        state = left if wants_left else (right if wants_right else 0)
+        wish, urgent, strategic = lane_change_wish(left, right)
         if motion:
             yaw, speed, accel = yaw_from_sumo_angle(v.getAngle(veh)), v.getSpeed(veh), v.getAcceleration(veh)
         else:
@@ -243,8 +250,7 @@ class Sumo:
             v.getLanePosition(veh) if lane else math.nan,
             v.getLateralLanePosition(veh) if lane else math.nan,
             math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
-            1 if wants_left else (-1 if wants_right else 0), bool(state & LCA_URGENT), bool(state & LCA_STRATEGIC),
-            v.getRouteIndex(veh),
+            wish, urgent, strategic, v.getRouteIndex(veh),
         )
 
     def accel_limits(self, veh: str) -> tuple[float, float]:
@@ -286,6 +292,12 @@ class Sumo:
         if shape is None:
             shape = self._shapes[lane] = tuple((float(p[0]), float(p[1])) for p in self._lane.getShape(lane))
         return shape
+
+    def lane_length(self, lane: str) -> float:
+        length = self._lengths.get(lane)
+        if length is None:
+            length = self._lengths[lane] = float(self._lane.getLength(lane))
+        return length
 
     def lane_links(self, lane: str) -> tuple[tuple[str, str], ...]:
         """(next lane, internal via lane or '') for each link leaving `lane`."""

@@ -125,9 +125,14 @@ def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, A
     return rates
 
 
+def engine_rpm(omega_wheel: Any, mp: ModelParams, xp: Ops) -> Any:
+    """Engine speed [rpm] for the wheel-side speed G v_x / r_w [rad/s]: never below idle (clutch slip)."""
+    return xp.maximum(omega_wheel, mp.omega_idle) * RAD_S_TO_RPM
+
+
 def forces_of(out: tuple, k: tuple, mp: ModelParams, yaw_rate: Any, vx: Any, vy: Any, xp: Ops) -> Forces:
     """The force breakdown of one `rates` evaluation `out` at (yaw_rate, vx, vy)."""
-    rpm = xp.maximum(out[12], mp.omega_idle) * RAD_S_TO_RPM  # the engine never runs below idle
+    rpm = engine_rpm(out[12], mp, xp)
     return Forces(out[8], k[-3], out[9], k[-2], k[-1], out[10], out[11], rpm,
                   out[0] - yaw_rate * vy, out[1] + yaw_rate * vx)
 

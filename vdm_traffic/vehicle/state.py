@@ -195,6 +195,11 @@ def stack_params(params: Sequence[ModelParams]) -> ModelParams:
     return mp._replace(kernel=kernel_constants(mp))
 
 
+def stack_fields(cls: type, items: Sequence[tuple]) -> Any:
+    """One record of float arrays (e.g. Controls, Road) from several records of floats."""
+    return cls(*(np.array(col, dtype=float) for col in zip(*items)))
+
+
 def stack_states(states: Sequence[VehicleState]) -> VehicleState:
     """A batch state from single-vehicle states."""
     cols = list(zip(*states))

@@ -1,0 +1,107 @@
+"""Unit tests of the driver's pieces (no SUMO): paths, lane plans, target speed, lane-change wishes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vdm_traffic.cosim import next_target_speed
+from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
+from vdm_traffic.sumo.adapter import lane_change_wish
+
+
+def _circle(radius, arc, step=2.0):
+    return [(radius * math.sin(a / radius), radius - radius * math.cos(a / radius))
+            for a in np.arange(0.0, arc + 1e-9, step)]
+
+
+def test_heading_curvature_and_speed_cap_on_a_circle():
+    p = LanePath(["l"], [(x, 0.0) for x in range(-100, 1, 10)] + _circle(50.0, 60.0)[1:],
+                 [0.0])
+    s_curve = 100.0 + 30.0
+    assert p.curvature(s_curve) == pytest.approx(1 / 50.0, rel=0.02)
+    assert p.heading(s_curve) == pytest.approx(30.0 / 50.0, abs=0.01)
+    assert p.curvature(50.0) == pytest.approx(0.0, abs=1e-9)
+    # on the arc v = sqrt(a_y R); 40 m before it, braking at 3 m/s^2 allows sqrt(v^2 + 2 b d)
+    assert p.speed_cap(s_curve, 3.0, 3.0) == pytest.approx(math.sqrt(3.0 * 50.0), rel=0.02)
+    # 48 m before the full curvature (taken over +-4 m chords: reached at s = 104 m)
+    before = p.speed_cap(56.0, 3.0, 3.0)
+    assert before == pytest.approx(math.sqrt(3.0 * 50.0 + 2 * 3.0 * 48.0), rel=0.02)
+    assert p.speed_cap(0.0, 3.0, 3.0) > before
+
+
+@pytest.mark.parametrize("radius", [8.0, 25.0, 200.0])
+def test_hinted_projection_equals_the_full_search(radius):
+    p = LanePath(["l"], _circle(radius, min(150.0, 5.5 * radius)), [0.0])
+    hint = None
+    for s in np.arange(0.0, p.length, 0.3):
+        x, y = p.point(s)
+        h = p.heading(s)
+        for off in (-1.0, 0.0, 0.4):
+            q = (x - off * math.sin(h), y + off * math.cos(h))
+            a, b = p.project(*q, hint), p.project(*q)
+            assert a.s == pytest.approx(b.s, abs=1e-9) and a.offset == pytest.approx(b.offset, abs=1e-9)
+        hint = a.segment
+    assert p.project(0.0, 0.4).offset == pytest.approx(0.4, abs=0.01)  # + = left of the path (a chord: ~0.4)
+
+
+class FakeNet:
+    """A left turn across an internal junction (two internal lanes), then a straight junction."""
+
+    shapes = {
+        "a_0": ((0.0, 0.0), (100.0, 0.0)), "a_1": ((0.0, 3.2), (100.0, 3.2)),
+        ":J_0_0": ((100.0, 3.2), (104.0, 4.0)), ":J_1_0": ((104.0, 4.0), (106.0, 10.0)),
+        ":J_2_0": ((100.0, 0.0), (110.0, 0.0)),
+        "b_0": ((106.0, 10.0), (106.0, 110.0)), "b_1": ((109.2, 10.0), (109.2, 110.0)),
+        ":K_0_0": ((106.0, 110.0), (106.0, 116.0)), "c_0": ((106.0, 116.0), (106.0, 300.0)),
+        "d_0": ((110.0, 0.0), (200.0, 0.0)),
+    }
+    links = {
+        "a_1": (("b_0", ":J_0_0"), ("b_1", ":J_0_0")), ":J_0_0": (("b_0", ":J_1_0"),), ":J_1_0": (("b_0", ""),),
+        "a_0": (("d_0", ":J_2_0"),),
+        "b_0": (("c_0", ":K_0_0"),), ":K_0_0": (("c_0", ""),), "b_1": (),
+    }
+
+    def lane_shape(self, lane):
+        return self.shapes[lane]
+
+    def lane_links(self, lane):
+        return self.links.get(lane, ())
+
+    def lane_edge(self, lane):
+        return lane.rsplit("_", 1)[0]
+
+
+def test_lane_plan_through_an_internal_junction_and_preferred_lanes():
+    net, route = FakeNet(), ["a", "b", "c"]
+    lanes = plan_lanes(net, "a_1", route, 0, 1000.0, preferred=("a_1", "b_0", "c_0"))
+    assert lanes == ["a_1", ":J_0_0", ":J_1_0", "b_0", ":K_0_0", "c_0"]
+    path = build_path(net, lanes)
+    assert path.edges == frozenset({"a", ":J_0", ":J_1", "b", ":K_0", "c"})
+    assert path.lane_at(102.0) == ":J_0_0" and path.lane_at(150.0) == "b_0"
+    # a lane that does not reach the next route edge ends the plan (SUMO will ask for a change)
+    assert plan_lanes(net, "a_0", route, 0, 1000.0) == ["a_0"]
+    # the plan stops once it is long enough
+    assert plan_lanes(net, "a_1", route, 0, 50.0) == ["a_1"]
+
+
+def test_next_target_speed_reads_sumo_krauss_style():
+    dt, acc, dec = 0.1, 2.6, 4.5
+    # inside the band: an absolute target (speed limit, safe speed)
+    assert next_target_speed(13.89, 13.8, 13.7, acc, dec, dt) == 13.89
+    # at the braking bound: SUMO brakes as hard as it may, applied from the present speed
+    assert next_target_speed(10.0 - 0.45, 10.0, 9.8, acc, dec, dt) == pytest.approx(9.8 - 0.45)
+    # at the acceleration bound likewise
+    assert next_target_speed(5.26, 5.0, 5.1, acc, dec, dt) == pytest.approx(5.36)
+    assert next_target_speed(0.0, 0.3, 0.1, acc, dec, dt) == 0.0  # never negative
+
+
+def test_lane_change_wish_decoding():
+    LEFT, RIGHT, STAY, STRATEGIC, SPEEDGAIN, URGENT = 2, 4, 1, 8, 32, 256
+    assert lane_change_wish(0, RIGHT | STRATEGIC | URGENT) == (-1, True, True)  # 268
+    assert lane_change_wish(STAY | LEFT | STRATEGIC | SPEEDGAIN, 0) == (0, False, False)  # 43: stay wins
+    assert lane_change_wish(0, RIGHT | STRATEGIC | URGENT | 2048) == (0, False, False)  # blocked by right leader
+    assert lane_change_wish(LEFT | SPEEDGAIN, 0) == (1, False, False)
+    assert lane_change_wish(LEFT | SPEEDGAIN, RIGHT | STRATEGIC) == (-1, False, True)  # the route wins
