@@ -263,10 +263,9 @@ def accel(mp: ModelParams, duration: float = 60.0, dt: float = 0.01, road: Road 
 
 def _to_speed(mp: ModelParams, speed: float, controls: Controls, to_speed: float, dt: float, road: Road,
               max_duration: float) -> dict[str, np.ndarray]:
-    hold = (to_speed <= 0.0)
-    tab = simulate(mp, _start(speed, mp), lambda t, s: controls, max_duration, dt, road,
-                   stop=lambda t, s: s.vx <= (1e-9 if hold else to_speed))
-    return tab
+    end = max(to_speed, 1e-9)
+    return simulate(mp, _start(speed, mp), lambda t, s: controls, max_duration, dt, road,
+                    stop=lambda t, s: s.vx <= end)
 
 
 def brake(mp: ModelParams, speed: float, dt: float = 0.01, road: Road = Road(), max_duration: float = 120.0
@@ -290,12 +289,14 @@ def coastdown(mp: ModelParams, speed: float, to_speed: float = 0.0, dt: float = 
 def _stop_summary(tab: dict[str, np.ndarray], speed: float, to_speed: float) -> dict[str, Any]:
     t, v = tab["t"], tab["vx"]
     reached = bool(v[-1] <= to_speed + 1e-9)
-    # the stop falls inside the last step: interpolate time and distance to the crossing
-    t_end = _crossing_time(t, v, max(to_speed, 0.0)) if reached else math.nan
     dist = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tab["x"]), np.diff(tab["y"])))])
-    d_end = float(np.interp(t_end, t, dist)) if reached else math.nan
-    if reached and to_speed <= 0.0:
-        d_end, t_end = float(dist[-1]), _stop_time(t, v)
+    if not reached:
+        t_end = d_end = math.nan
+    elif to_speed <= 0.0:  # v is clamped at 0 inside the last step: extrapolate its deceleration
+        t_end, d_end = _stop_time(t, v), float(dist[-1])
+    else:  # interpolate time and distance to the crossing of to_speed
+        t_end = _crossing_time(t, v, to_speed)
+        d_end = float(np.interp(t_end, t, dist))
     return {"initial_speed_mps": speed, "final_speed_mps": to_speed, "reached": reached,
             "time_s": t_end, "distance_m": d_end,
             "mean_deceleration_mps2": (speed - to_speed) / t_end if reached else math.nan}
