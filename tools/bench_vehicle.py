@@ -1,7 +1,9 @@
 """Benchmark of the vehicle model: single-vehicle substep cost (floats) and batch throughput (numpy).
 
-Prints figures measured in this one run, plus the ratio of batched to single throughput
-(machines are shared and noisy: compare ratios, not absolute numbers across runs).
+One vehicle runs the float kernel generated from the physics (`vehicle/codegen.py`); the
+generic float code it is traced from is timed beside it. Prints figures measured in this one
+run and their ratios (machines are shared and noisy: compare ratios, not absolute numbers
+across runs). The per-substep figures include the per-step setup, spread over the substeps.
 Usage: python tools/bench_vehicle.py [--batch 10000] [--repeat 5]
 """
 
@@ -12,7 +14,8 @@ import time
 
 import numpy as np
 
-from vdm_traffic.vehicle.integrate import step, substeps
+from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.integrate import step, step_generic, substeps
 from vdm_traffic.vehicle.params import load_preset
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
 
@@ -35,16 +38,22 @@ def main() -> None:
     mp = compile_params(load_preset("midsize-sedan"))
     road = Road()
     n_sub = substeps(args.dt)
+    h = args.dt / n_sub
 
-    def per_substep(state: VehicleState, controls: Controls, outer: int) -> float:
+    def generic(s, c, p, r, dt):
+        return step_generic(s, c, p, r, n_sub, h, False, FloatOps)
+
+    def per_substep(state: VehicleState, controls: Controls, outer: int, fn=step) -> float:
         """Best-of wall time per substep of `outer` outer steps from `state`, s."""
         def run():
             s = state
             for _ in range(outer):
-                s, _ = step(s, controls, mp, road, args.dt)
+                s, _ = fn(s, controls, mp, road, args.dt)
         return best_of(args.repeat, run) / (outer * n_sub)
 
-    t_single = per_substep(VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 3), Controls(0.3, 0.0, 0.05), 2000)
+    cruise = VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 3), Controls(0.3, 0.0, 0.05)
+    t_single = per_substep(*cruise, 2000)
+    t_generic = per_substep(*cruise, 500, generic)
 
     n = args.batch
     rng = np.random.default_rng(0)
@@ -55,6 +64,8 @@ def main() -> None:
     print(f"outer step {args.dt} s = {n_sub} substeps")
     print(f"single vehicle (floats):   {t_single * 1e6:8.2f} us per substep   "
           f"({1 / t_single / 1e6:.3f} M vehicle-substeps/s)")
+    print(f"  generic float code:      {t_generic * 1e6:8.2f} us per substep   "
+          f"(the kernel is {t_generic / t_single:.2f}x faster)")
     print(f"batch of {n} (numpy):   {n / t_batch / 1e6:8.2f} M vehicle-substeps/s   "
           f"({t_batch * 1e6 / n:.3f} us per vehicle-substep)")
     print(f"ratio batched/single throughput: {(n / t_batch) * t_single:.1f}x")

@@ -20,7 +20,9 @@ relaxation) with CommonRoad's weight w = 0.5 (tanh((v_x - v_b)/w_b) + 1).
 
 The physics is split into `step_constants` (what is fixed over an outer step: controls,
 road, parameters) and `make_rates` (per substep), so the integrator can run fast; both work
-on floats or arrays with a leading vehicle axis (see `backend.py`).
+on floats or arrays with a leading vehicle axis (see `backend.py`), and one vehicle runs the
+straight-line kernel `codegen.py` generates from them. Conditionals are `xp.where`, never
+`if` on a state value, so the same code traces.
 """
 
 from __future__ import annotations
@@ -89,7 +91,7 @@ def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, A
     (ratios, inv_rw, tq_w, tq_t, tq_s, aero, v_blend, inv_blend, cf, cr, lf, lr, inv_m, inv_iz, inv_tau,
      cfr_m, cross_m, cross_iz, rot_iz, w_up, w_down, top_gear, sat_mask) = mp.kernel
     (thr, grip, resist, cf_delta, bank_acc, rkin_per_v, kinematic, saturating, grip_f, grip_r, _, _, _) = k
-    take, maximum, minimum, interp, tanh = xp.take, xp.maximum, xp.minimum, xp.interp, xp.tanh
+    take, maximum, minimum, where, interp, tanh = xp.take, xp.maximum, xp.minimum, xp.where, xp.interp, xp.tanh
 
     def rates(vx: Any, vy: Any, r: Any, gear: Any) -> tuple:
         ratio = take(ratios, gear)
@@ -116,9 +118,11 @@ def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, A
         dr = w * (lf * f_yf - lr * f_yr) * inv_iz + relax * (r_kin - r)
         # m (v_x' - r v_y) = F_x; the r v_y term fades out with the dynamic model. At rest the
         # resistances (brake, rolling) can only hold the car: no roll-back, no creep.
-        dvx = maximum(f_x * inv_m + w * r * vy, (vx > V_REST) * -1e30)
+        dvx = f_x * inv_m + w * r * vy
+        dvx = where(vx > V_REST, dvx, maximum(dvx, 0.0))
         kw = w * inv_vs
-        next_gear = gear + ((omega > w_up) & (gear < top_gear)) - ((omega < w_down) & (gear > 0))
+        # automatic gearbox: up above w_up, down below w_down (w_down < w_up: hysteresis)
+        next_gear = where(omega > w_up, minimum(gear + 1, top_gear), where(omega < w_down, maximum(gear - 1, 0), gear))
         return (dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
                 next_gear, f_drive, f_aero, f_yf, f_yr, omega)
 

@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import math
 
-from vdm_traffic.vehicle.backend import ops_for
-from vdm_traffic.vehicle.dynamics import V_REST, forces_of, make_rates, step_constants
+from typing import Any
+
+from vdm_traffic.vehicle.backend import FloatOps, ops_for
+from vdm_traffic.vehicle.codegen import float_kernel
+from vdm_traffic.vehicle.dynamics import V_REST, Ops, forces_of, make_rates, step_constants
 from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState
 
 DEFAULT_MAX_SUBSTEP = 0.01  # s
@@ -28,7 +31,31 @@ def substeps(dt: float, max_substep: float = DEFAULT_MAX_SUBSTEP) -> int:
     """Number of equal substeps of at most max_substep covering dt."""
     if not dt > 0.0:
         raise ValueError(f"step must be > 0 s, got {dt}")
-    return max(1, math.ceil(dt / max_substep - 1e-9))
+    n = math.ceil(dt / max_substep - 1e-9)
+    return n if n > 1 else 1  # (builtin max costs more than this whole function otherwise)
+
+
+def advance(rates, xp: Ops, h: Any, x: Any, y: Any, yaw: Any, vx: Any, vy: Any, r: Any, gear: Any) -> tuple:
+    """One substep of h seconds with the rates of `dynamics.make_rates`: (new state tuple, rates output)."""
+    half = 0.5 * h
+    out = rates(vx, vy, r, gear)
+    dvx, dvy, dr, j11, j12, j21, j22, next_gear = out[:8]
+    # (I - h/2 J) d = h f, solved in closed form (2x2)
+    a11, a22 = 1.0 - half * j11, 1.0 - half * j22
+    a12, a21 = half * j12, half * j21  # off-diagonals with their sign flipped
+    inv_det = h / (a11 * a22 - a12 * a21)
+    vy1 = vy + (a22 * dvy + a12 * dr) * inv_det
+    r1 = r + (a11 * dr + a21 * dvy) * inv_det
+    vx1 = xp.maximum(vx + h * dvx, 0.0)
+    moving = vx1 > V_REST  # a car standing on its tires neither slides nor turns
+    vy1, r1 = xp.where(moving, vy1, 0.0), xp.where(moving, r1, 0.0)
+    yaw1 = yaw + half * (r + r1)
+    heading = 0.5 * (yaw + yaw1)
+    c, sn = xp.cos(heading), xp.sin(heading)
+    u, v = vx + vx1, vy + vy1
+    x1 = x + half * (u * c - v * sn)
+    y1 = y + half * (u * sn + v * c)
+    return (x1, y1, yaw1, vx1, vy1, r1, next_gear), out
 
 
 def step(
@@ -40,33 +67,26 @@ def step(
     max_substep: float = DEFAULT_MAX_SUBSTEP,
     kinematic: bool = False,
 ) -> tuple[VehicleState, Forces]:
-    """Advance `state` by dt seconds; returns the new state and the forces of the last substep."""
-    xp = ops_for(state.vx)
-    cos, sin, maximum = xp.cos, xp.sin, xp.maximum
+    """Advance `state` by dt seconds; returns the new state and the forces of the last substep.
+
+    One vehicle (floats) runs the kernel generated from this same code (`codegen`), a batch
+    (arrays) runs the code itself.
+    """
     n = substeps(dt, max_substep)
-    h = dt / n
-    half = 0.5 * h
+    xp = ops_for(state.vx)
+    if xp is FloatOps:
+        return float_kernel(params, kinematic)(*state, *controls, *road, n, dt / n)
+    return step_generic(state, controls, params, road, n, dt / n, kinematic, xp)
+
+
+def step_generic(state: VehicleState, controls: Controls, params: ModelParams, road: Road, n: int, h: Any,
+                 kinematic: bool, xp: Ops) -> tuple[VehicleState, Forces]:
+    """n substeps of h seconds through the backend xp (floats or arrays): the reference the kernels are traced from."""
     k = step_constants(controls, params, road, xp, kinematic)
     rates = make_rates(params, k, xp)
-    x, y, yaw, vx, vy, r, gear = state
+    s = tuple(state)
     for _ in range(n):
-        out = rates(vx, vy, r, gear)
-        dvx, dvy, dr, j11, j12, j21, j22, next_gear = out[:8]
-        # (I - h/2 J) d = h f, solved in closed form (2x2)
-        a11, a22 = 1.0 - half * j11, 1.0 - half * j22
-        a12, a21 = half * j12, half * j21  # off-diagonals with their sign flipped
-        inv_det = h / (a11 * a22 - a12 * a21)
-        vy1 = vy + (a22 * dvy + a12 * dr) * inv_det
-        r1 = r + (a11 * dr + a21 * dvy) * inv_det
-        vx1 = maximum(vx + h * dvx, 0.0)
-        moving = vx1 > V_REST  # a car standing on its tires neither slides nor turns
-        vy1, r1 = vy1 * moving, r1 * moving
-        yaw1 = yaw + half * (r + r1)
-        heading = 0.5 * (yaw + yaw1)
-        c, sn = cos(heading), sin(heading)
-        u, v = vx + vx1, vy + vy1
-        x = x + half * (u * c - v * sn)
-        y = y + half * (u * sn + v * c)
-        r0, vx0, vy0 = r, vx, vy
-        yaw, vx, vy, r, gear = yaw1, vx1, vy1, r1, next_gear
-    return VehicleState(x, y, yaw, vx, vy, r, gear), forces_of(out, k, params, r0, vx0, vy0, xp)
+        s0 = s
+        s, out = advance(rates, xp, h, *s0)
+    _, _, _, vx0, vy0, r0, _ = s0
+    return VehicleState(*s), forces_of(out, k, params, r0, vx0, vy0, xp)

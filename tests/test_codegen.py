@@ -1,0 +1,108 @@
+"""The generated float kernel equals the generic physics it is traced from, bit for bit."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from vdm_traffic.vehicle import codegen
+from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.codegen import Sym, TraceOps, compile_kernel, float_kernel
+from vdm_traffic.vehicle.integrate import step, step_generic, substeps
+from vdm_traffic.vehicle.params import load_preset, preset_names, with_overrides
+from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
+
+VEHICLES = {
+    (name, tires): compile_params(with_overrides(load_preset(name), {"tire_model": tires}))
+    for name in preset_names() for tires in ("linear", "saturating")
+}
+# a quadratic torque curve (tabulated at 257 points) exercises a long table lookup
+VEHICLES[("poly", "linear")] = compile_params(
+    with_overrides(load_preset("midsize-sedan"), {"torque_curve": {"poly": [120.0, 0.9, -0.0012]}}))
+
+speeds = st.one_of(st.just(0.0), st.floats(0.0, 0.5), st.floats(0.0, 50.0))
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    vehicle=st.sampled_from(sorted(VEHICLES)),
+    kinematic=st.booleans(),
+    pose=st.tuples(st.floats(-1e5, 1e5), st.floats(-1e5, 1e5), st.floats(-7.0, 7.0)),
+    vx=speeds,
+    lateral=st.tuples(st.floats(-3.0, 3.0), st.floats(-1.5, 1.5)),
+    gear=st.integers(0, 9),
+    controls=st.tuples(st.floats(0.0, 1.0), st.one_of(st.just(0.0), st.floats(0.0, 1.0)), st.floats(-1.0, 1.0)),
+    road=st.tuples(st.floats(-0.15, 0.15), st.floats(-0.1, 0.1), st.sampled_from([0.0, 0.3, 1.0])),
+    dt=st.sampled_from([0.01, 0.02, 0.1, 0.25, 1.0]),
+)
+def test_kernel_is_bit_identical_to_generic_floats(vehicle, kinematic, pose, vx, lateral, gear, controls, road, dt):
+    mp = VEHICLES[vehicle]
+    state = VehicleState(*pose, vx, *lateral, min(gear, mp.top_gear))
+    c, r = Controls(*controls), Road(*road)
+    n = substeps(dt)
+    fast = step(state, c, mp, r, dt, kinematic=kinematic)
+    reference = step_generic(state, c, mp, r, n, dt / n, kinematic, FloatOps)
+    assert type(fast[0]) is VehicleState and type(fast[1]) is type(reference[1])
+    assert tuple(fast[0]) == tuple(reference[0])  # exact: the same operations in the same order
+    assert tuple(fast[1]) == tuple(reference[1])
+
+
+def test_single_substep_runs_the_peeled_step_only(sedan_mp):
+    state = VehicleState(1.0, 2.0, 0.3, 12.0, 0.1, 0.05, 2)
+    c, r = Controls(0.4, 0.0, 0.1), Road(0.02, 0.01)
+    assert tuple(step(state, c, sedan_mp, r, 0.005)[0]) == tuple(step_generic(state, c, sedan_mp, r, 1, 0.005,
+                                                                                False, FloatOps)[0])
+
+
+def test_parameters_fold_into_constants(sedan_mp):
+    source = float_kernel(sedan_mp).source
+    assert "for _ in range(n - 1):" in source
+    # m g appears as one folded number (1500 kg * 9.80665), not as a product computed per call
+    assert repr(1500.0 * 9.80665) in source
+    assert "mass" not in source and "params" not in source
+
+
+def test_kernels_are_cached_per_vehicle_and_mode(sedan_mp):
+    assert float_kernel(sedan_mp) is float_kernel(sedan_mp)
+    assert float_kernel(sedan_mp, kinematic=True) is not float_kernel(sedan_mp)
+    other = sedan_mp._replace(mass=1600.0)
+    assert float_kernel(other) is not float_kernel(sedan_mp)
+
+
+def test_cache_is_bounded(monkeypatch, sedan_mp):
+    monkeypatch.setattr(codegen, "CACHE_SIZE", 3)
+    monkeypatch.setattr(codegen, "_CACHES", ({}, {}))
+    variants = [sedan_mp._replace(mass=1000.0 + i) for i in range(5)]
+    for mp in variants:
+        float_kernel(mp)
+    assert len(codegen._CACHES[0]) == 3
+    assert float_kernel(variants[-1]) is codegen._CACHES[0][id(variants[-1])][1]
+
+
+def test_tracing_refuses_python_branches_on_traced_values():
+    x = Sym("input", name="x", varying=True)
+    with pytest.raises(TypeError, match="branches on a traced value"):
+        if x > 0.0:
+            pass
+    with pytest.raises(TypeError):
+        _ = x == 1.0
+
+
+def test_trace_ops_fold_constants_and_record_symbols():
+    assert TraceOps.tanh(0.5) == math.tanh(0.5)
+    assert TraceOps.minimum(2.0, 3.0) == 2.0
+    x = Sym("input", name="x")
+    assert isinstance(TraceOps.minimum(x, 3.0), Sym)
+    assert isinstance(2.0 * x + 1.0, Sym)
+
+
+def test_kinematic_kernel_matches_kinematic_generic(sedan_mp):
+    state = VehicleState(0.0, 0.0, 0.0, 8.0, 0.0, 0.0, 1)
+    c = Controls(0.2, 0.0, 0.3)
+    fast = compile_kernel(sedan_mp, kinematic=True)(*state, *c, *Road(), 10, 0.01)
+    reference = step_generic(state, c, sedan_mp, Road(), 10, 0.01, True, FloatOps)
+    assert tuple(fast[0]) == tuple(reference[0])
+    # kinematic bicycle at 8 m/s: the yaw rate relaxes towards v tan(delta) / L
+    assert fast[0].yaw_rate > 0.0
