@@ -72,7 +72,8 @@ def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float
     if v_wanted >= v_then + accel * dt - band:
         return v_now + (v_wanted - v_then)
     if v_wanted <= v_then - decel * dt + band:
-        return max(v_now + (v_wanted - v_then), 0.0)
+        v = v_now + (v_wanted - v_then)
+        return v if v > 0.0 else 0.0
     return v_wanted
 
 
@@ -234,7 +235,7 @@ class CoSimulation:
                                    run.cf_decel, self.dt)
         cap = run.path.speed_cap(run.memory.s, self._curve_accel, self._curve_decel)
         run.curve_limited = cap < v_sumo
-        run.v_target = min(v_sumo, cap)
+        run.v_target = cap if run.curve_limited else v_sumo
         return True
 
     def _after_step(self, sumo: Sumo, ev) -> None:
@@ -345,7 +346,8 @@ class CoSimulation:
 
     def _update_path(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
         cfg, state, memory = self.cfg, run.state, run.memory
-        ahead = max(PATH_AHEAD_MIN, state.vx * PATH_AHEAD_TIME)
+        ahead = state.vx * PATH_AHEAD_TIME
+        ahead = ahead if ahead > PATH_AHEAD_MIN else PATH_AHEAD_MIN
         lc = memory.lane_change
         if lc is not None and lc.done(memory.s):
             memory = memory._replace(lane_change=None, last_lane_change_end=t)

@@ -123,16 +123,16 @@ def drive(
 
     lat = lateral_command(offset, heading_error, kappa, state.vx, state.yaw_rate, memory.lat_integral, dt, mp,
                           cfg.lateral, k_us, mp.cog_to_front)
-    accel = (v_target - state.vx) / max(time_to_target, dt)
+    accel = (v_target - state.vx) / (time_to_target if time_to_target > dt else dt)
     lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
                                cfg.longitudinal, memory.accel)
-    wanted = Controls(lon.throttle, lon.brake, lat.steer)
+    wanted = lon.throttle, lon.brake, lat.steer
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
-        delay_line.append(wanted)
+        delay_line.append(Controls(*wanted))
         wanted = delay_line.popleft()
-    throttle = _rate_limit(memory.throttle, wanted.throttle, cfg.throttle_rate, dt)
-    brake = _rate_limit(memory.brake, wanted.brake, cfg.brake_rate, dt)
-    steer = _rate_limit(memory.steer, wanted.steer, cfg.steer_rate, dt)
+    throttle = _rate_limit(memory.throttle, wanted[0], cfg.throttle_rate, dt)
+    brake = _rate_limit(memory.brake, wanted[1], cfg.brake_rate, dt)
+    steer = _rate_limit(memory.steer, wanted[2], cfg.steer_rate, dt)
     # no integral action while the reference itself moves (lane change): it would wind up
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from vdm_traffic.vehicle.backend import clip
 from vdm_traffic.vehicle.state import ModelParams
 
 
@@ -54,7 +55,7 @@ def lateral_command(
     to it: the point moves at (v_y + d r)/v_x to the body axis, so the heading error is
     -kappa (l_r + d - m l_f v^2 / (L C_r)) (Rajamani 2.27-2.28 with the steady axle forces);
     the heading feedback acts on the deviation from that, not on the raw error."""
-    integral_term = max(-gains.integral_limit, min(gains.integral_limit, gains.k_integral * integral))
+    integral_term = clip(gains.k_integral * integral, -gains.integral_limit, gains.integral_limit)
     rear_slip = mp.mass * mp.lf / (mp.wheelbase * mp.c_rear) if understeer_gradient else 0.0
     d = mp.lf if point_ahead is None else point_ahead
     steady_heading_error = -curvature * (mp.lr + d - rear_slip * v * v)
@@ -69,4 +70,4 @@ def lateral_command(
     steer = delta / mp.max_steer
     if -1.0 < steer < 1.0 and v > gains.soft_speed and abs(offset) < gains.integral_zone:
         integral += offset * dt
-    return LateralCommand(max(-1.0, min(1.0, steer)), integral)
+    return LateralCommand(clip(steer, -1.0, 1.0), integral)

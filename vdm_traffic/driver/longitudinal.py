@@ -82,4 +82,4 @@ def longitudinal_command(
     saturated = throttle > 1.0 or brake > 1.0
     if not saturated and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond
-    return LongitudinalCommand(min(throttle, 1.0), min(brake, 1.0), integral, accel)
+    return LongitudinalCommand(throttle if throttle < 1.0 else 1.0, brake if brake < 1.0 else 1.0, integral, accel)

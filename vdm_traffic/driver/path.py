@@ -13,6 +13,8 @@ from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
 
+from vdm_traffic.vehicle.backend import clip
+
 _GRID = 1.0  # m, spacing of the precomputed heading/curvature samples
 _CURVATURE_SPAN = 4.0  # m, curvature = heading change over +-span
 
@@ -93,7 +95,7 @@ class LanePath:
             ramp = 2.0 * decel * _GRID * np.arange(v2.size)
             v2 = np.minimum.accumulate((v2 + ramp)[::-1])[::-1] - ramp
             cap = self._caps[key] = np.sqrt(v2).tolist()
-        i = min(max(int(s / _GRID), 0), len(cap) - 1)
+        i = clip(int(s / _GRID), 0, len(cap) - 1)
         return cap[i]
 
     def heading(self, s: float) -> float:
@@ -109,7 +111,7 @@ class LanePath:
         it walks from there to the segment containing the foot point: O(1) per control step."""
         xs, ys = self.xs, self.ys
         n = len(xs) - 1
-        i = self._nearest_segment(x, y) if hint is None else min(max(hint, 0), n - 1)
+        i = self._nearest_segment(x, y) if hint is None else 0 if hint < 0 else n - 1 if hint >= n else hint
         t = _foot(xs, ys, i, x, y)
         if t > 1.0:  # ahead of this segment: walk forward
             while i < n - 1:

@@ -14,6 +14,11 @@ from typing import Any
 import numpy as np
 
 
+def clip(x: float, lo: float, hi: float) -> float:
+    """x limited to [lo, hi] for floats (a conditional: builtin min/max cost ~5x more per call)."""
+    return lo if x < lo else hi if x > hi else x
+
+
 class FloatOps:
     """Scalars: `math` functions and Python conditionals."""
 
@@ -37,9 +42,7 @@ class FloatOps:
     def where(cond: bool, a: Any, b: Any) -> Any:
         return a if cond else b
 
-    @staticmethod
-    def clip(x: float, lo: float, hi: float) -> float:
-        return lo if x < lo else hi if x > hi else x
+    clip = staticmethod(clip)
 
     @staticmethod
     def interp(x: float, xs: tuple[float, ...], ys: tuple[float, ...], slopes: tuple[float, ...]) -> float:
