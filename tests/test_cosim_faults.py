@@ -113,7 +113,7 @@ def test_real_sigint_is_handled(tmp_path):
 
 
 def test_several_egos_batch_and_single_integration_agree(tmp_path):
-    """Two inserted egos: integrated one by one (default below 40 egos) or as one numpy batch."""
+    """Two inserted egos: integrated one by one (default below BATCH_MIN_EGOS) or as one numpy batch."""
     f = tmp_path / "two.toml"
     f.write_text(f"""
 [sumo]

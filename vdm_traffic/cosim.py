@@ -5,7 +5,8 @@ Per SUMO step and active ego (dynamic mode):
    lane, lateral offset, leader, slope; record the row for this time;
 2. keep the reference path (lanes ahead on the route) and start a lane change when SUMO's
    lane-change model wants one;
-3. driver + vehicle model over the step, in control periods of ~50 ms (substeps <= 10 ms);
+3. driver + vehicle model over the step, in control periods of `control_period` (default one
+   step, 0.1 s; vehicle substeps <= `max_substep`, 20 ms);
 4. push the pose: front bumper and SUMO angle via moveToXY;
 5. simulationStep; events (departures, arrivals, teleports, collisions);
 6. publish the true speed and acceleration with setPreviousSpeed, so followers react to it.
@@ -36,16 +37,16 @@ from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
 from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm, max_drive_force
-from vdm_traffic.vehicle.integrate import step as vehicle_step, substeps
+from vdm_traffic.vehicle.integrate import step as vehicle_step, stepper, substeps
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params,
                                        stack_fields, stack_params, stack_states, unstack_state)
 
 PATH_AHEAD_TIME = 8.0  # s of driving the reference path covers (at least PATH_AHEAD_MIN m)
 PATH_AHEAD_MIN = 120.0  # m
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
-# numpy's per-call cost makes a batch step cost ~1.1 ms whatever its size, one float step ~40 us
-# (tools/bench_vehicle.py, 0.1 s step of 5 substeps): the batch wins from about 40 egos
-BATCH_MIN_EGOS = 40
+# numpy's per-call cost makes a batch step (with stacking and unstacking) cost ~1 ms + 9 us per
+# ego, one float-kernel step ~20 us (0.1 s step of 5 substeps): the batch wins from about 80 egos
+BATCH_MIN_EGOS = 80
 JUNCTION_LANE_LENGTH = 10.0  # m: shorter normal lanes count as part of the junction around them
 
 
@@ -104,6 +105,7 @@ class EgoRun:
     v_target: float = 0.0  # m/s, speed to reach by the end of the coming step
     prev_yaw: float | None = None
     delay_line: Any = None
+    step_vehicle: Any = None  # the vehicle model over one control period (integrate.stepper)
     collisions: list[dict[str, Any]] = field(default_factory=list)
     steps: int = 0
 
@@ -132,6 +134,7 @@ class CoSimulation:
         self.cfg = scenario.spec.driver
         self.dynamic = self.cfg.mode == "dynamic"
         self.dt = scenario.spec.sumo.step_length
+        self.control_steps = substeps(self.dt, self.cfg.control_period)  # driver decisions per SUMO step
         self.out_dir = out_dir
         self.gui = gui
         self.progress = progress
@@ -280,6 +283,7 @@ class CoSimulation:
             run.cf_accel, run.cf_decel = sumo.accel_limits(run.id)
             run.forces = derivatives(run.state, run.controls, run.mp, self._road(run, r.edge))[1]
             run.delay_line = delay_line_for(self.cfg)
+            run.step_vehicle = stepper(run.mp, self.dt / self.control_steps, self.cfg.max_substep)
             sumo.publish_speed(run.id, r.speed, 0.0)
             run.speed_in_last_step = run.published_speed = r.speed
 
@@ -311,7 +315,7 @@ class CoSimulation:
         batch (below BATCH_MIN_EGOS, one float integration per ego is faster).
         """
         cfg, dt = self.cfg, self.dt
-        n = substeps(dt, cfg.control_period)
+        n = self.control_steps
         h = dt / n
         for j in range(n):
             actions = []
@@ -322,8 +326,7 @@ class CoSimulation:
                 actions.append(act.controls)
             if len(runs) < BATCH_MIN_EGOS:
                 for run in runs:
-                    run.state, run.forces = vehicle_step(run.state, run.controls, run.mp, run.road, h,
-                                                         cfg.max_substep)
+                    run.state, run.forces = run.step_vehicle(run.state, run.controls, run.road)
             else:
                 states, forces = vehicle_step(stack_states([r.state for r in runs]), stack_fields(Controls, actions),
                                               self._batch_params(runs), stack_fields(Road, [r.road for r in runs]), h,

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from typing import Any
+from typing import Any, Callable
 
 from vdm_traffic.vehicle.backend import FloatOps, ops_for
 from vdm_traffic.vehicle.codegen import float_kernel
@@ -77,6 +77,20 @@ def step(
     if xp is FloatOps:
         return float_kernel(params, kinematic)(*state, *controls, *road, n, dt / n)
     return step_generic(state, controls, params, road, n, dt / n, kinematic, xp)
+
+
+def stepper(params: ModelParams, dt: float, max_substep: float = DEFAULT_MAX_SUBSTEP,
+            kinematic: bool = False) -> Callable[[VehicleState, Controls, Road], tuple[VehicleState, Forces]]:
+    """`step` of one vehicle (floats) with the parameters and dt fixed, for loops that advance it
+    by the same dt many times: the kernel and the substep count are looked up once."""
+    n = substeps(dt, max_substep)
+    h = dt / n
+    kernel = float_kernel(params, kinematic)
+
+    def step_one(state: VehicleState, controls: Controls, road: Road) -> tuple[VehicleState, Forces]:
+        return kernel(*state, *controls, *road, n, h)
+
+    return step_one
 
 
 def step_generic(state: VehicleState, controls: Controls, params: ModelParams, road: Road, n: int, h: Any,
