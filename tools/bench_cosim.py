@@ -4,7 +4,7 @@ Prints, measured in this one invocation (shared, noisy machines: read the ratios
 - wall time of a run with one dynamic ego / the same run in kinematic mode (target <= 1.10);
 - the per-ego cost per SUMO step with 1 and with 20 dynamic egos (inserted on the mainline).
 Each run is its own process (libsumo is one SUMO per process).
-Usage: python tools/bench_cosim.py [--duration 200] [--repeat 3]
+Usage: python tools/bench_cosim.py [--duration 200] [--repeat 3]  (--repeat 5 gives steadier minima)
 """
 
 from __future__ import annotations
