@@ -69,16 +69,19 @@ def test_kernels_are_cached_per_vehicle_and_mode(sedan_mp):
     assert float_kernel(sedan_mp, kinematic=True) is not float_kernel(sedan_mp)
     other = sedan_mp._replace(mass=1600.0)
     assert float_kernel(other) is not float_kernel(sedan_mp)
+    # an equal vehicle compiled again (a new run of the same preset) shares the kernel
+    same = compile_params(load_preset("midsize-sedan"))
+    assert same is not sedan_mp and float_kernel(same) is float_kernel(sedan_mp)
 
 
-def test_cache_is_bounded(monkeypatch, sedan_mp):
+def test_caches_are_bounded(monkeypatch, sedan_mp):
     monkeypatch.setattr(codegen, "CACHE_SIZE", 3)
-    monkeypatch.setattr(codegen, "_CACHES", ({}, {}))
+    monkeypatch.setattr(codegen, "_BY_ID", ({}, {}))
+    monkeypatch.setattr(codegen, "_BY_VALUE", {})
     variants = [sedan_mp._replace(mass=1000.0 + i) for i in range(5)]
-    for mp in variants:
-        float_kernel(mp)
-    assert len(codegen._CACHES[0]) == 3
-    assert float_kernel(variants[-1]) is codegen._CACHES[0][id(variants[-1])][1]
+    kernels = [float_kernel(mp) for mp in variants]
+    assert len(codegen._BY_ID[0]) == 3 and len(codegen._BY_VALUE) == 3
+    assert float_kernel(variants[-1]) is kernels[-1]
 
 
 def test_tracing_refuses_python_branches_on_traced_values():

@@ -231,7 +231,7 @@ def _source(params: ModelParams, kinematic: bool) -> tuple[str, dict[str, Any]]:
 
 
 def compile_kernel(params: ModelParams, kinematic: bool = False) -> Callable[..., tuple[VehicleState, Forces]]:
-    """Generate and compile the float step kernel of one vehicle (about a millisecond)."""
+    """Generate and compile the float step kernel of one vehicle (~4 ms)."""
     source, namespace = _source(params, kinematic)
     exec(compile(source, f"<vdm_traffic kernel {params.mass:g} kg{' kinematic' if kinematic else ''}>", "exec"),
          namespace)
@@ -240,22 +240,31 @@ def compile_kernel(params: ModelParams, kinematic: bool = False) -> Callable[...
     return kernel
 
 
-_CACHES: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {})  # dynamic, kinematic
-CACHE_SIZE = 256  # vehicles per cache; the oldest kernel is dropped beyond this
+_BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {})  # dynamic, kinematic
+_BY_VALUE: dict[tuple[ModelParams, bool], Callable] = {}
+CACHE_SIZE = 256  # kernels per cache; the oldest is dropped beyond this
+
+
+def _bounded_put(cache: dict, key: Any, value: Any) -> None:
+    if len(cache) >= CACHE_SIZE:
+        del cache[next(iter(cache))]
+    cache[key] = value
 
 
 def float_kernel(params: ModelParams, kinematic: bool = False) -> Callable[..., tuple[VehicleState, Forces]]:
-    """The compiled kernel for these parameters, generated on first use.
+    """The compiled kernel for these parameters, generated on first use (~4 ms).
 
-    Keyed by identity (hashing the parameter tables on every step would cost more than the
-    lookup saves); the cache holds the parameters, so an id is never reused while cached.
+    Looked up by identity first (hashing the parameter tables costs ~2 us, too much for every
+    step; the cache holds the parameters, so an id is not reused while cached), then by value,
+    so equal vehicles (the same preset in many runs of a batch worker) share one kernel.
     """
-    cache = _CACHES[kinematic]
-    hit = cache.get(id(params))
+    by_id = _BY_ID[kinematic]
+    hit = by_id.get(id(params))
     if hit is not None and hit[0] is params:
         return hit[1]
-    kernel = compile_kernel(params, kinematic)
-    if len(cache) >= CACHE_SIZE:
-        del cache[next(iter(cache))]
-    cache[id(params)] = (params, kernel)
+    kernel = _BY_VALUE.get((params, kinematic))
+    if kernel is None:
+        kernel = compile_kernel(params, kinematic)
+        _bounded_put(_BY_VALUE, (params, kinematic), kernel)
+    _bounded_put(by_id, id(params), (params, kernel))
     return kernel
