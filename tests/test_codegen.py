@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from vdm_traffic.vehicle import codegen
 from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.codegen import Sym, TraceOps, compile_kernel, float_kernel
-from vdm_traffic.vehicle.integrate import step, step_generic, substeps
+from vdm_traffic.vehicle.integrate import step, step_generic, stepper, substeps
 from vdm_traffic.vehicle.params import load_preset, preset_names, with_overrides
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
 
@@ -109,3 +109,13 @@ def test_kinematic_kernel_matches_kinematic_generic(sedan_mp):
     assert tuple(fast[0]) == tuple(reference[0])
     # kinematic bicycle at 8 m/s: the yaw rate relaxes towards v tan(delta) / L
     assert fast[0].yaw_rate > 0.0
+
+
+def test_stepper_equals_step(sedan_mp):
+    state, c, r = VehicleState(0.0, 0.0, 0.1, 15.0, 0.0, 0.0, 2), Controls(0.5, 0.0, -0.2), Road(0.03, 0.0)
+    step_one = stepper(sedan_mp, 0.1, 0.02)
+    a = b = state
+    for _ in range(20):
+        a, fa = step(a, c, sedan_mp, r, 0.1, 0.02)
+        b, fb = step_one(b, c, r)
+    assert tuple(a) == tuple(b) and tuple(fa) == tuple(fb)

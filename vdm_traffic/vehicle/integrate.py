@@ -10,13 +10,13 @@ Per substep h (<= max_substep, default 10 ms):
 - pose: trapezoidal on yaw, midpoint velocities and heading for x, y.
 One derivative evaluation per substep. The outer step only sets how many substeps are
 taken, so any step from 0.01 s to 1 s gives the same physics up to integration error.
-Controls and road are held over the outer step.
+Controls and road are held over the outer step. One vehicle on floats runs a straight-line
+kernel generated from this code (`codegen.py`) with bit-identical results; batches run it as is.
 """
 
 from __future__ import annotations
 
 import math
-
 from typing import Any, Callable
 
 from vdm_traffic.vehicle.backend import FloatOps, ops_for
