@@ -4,7 +4,7 @@ Prints, measured in this one invocation (shared, noisy machines: read the ratios
 - wall time of a run with one dynamic ego / the same run in kinematic mode (target <= 1.10);
 - the per-ego cost per SUMO step with 1 and with 20 dynamic egos (inserted on the mainline).
 Each run is its own process (libsumo is one SUMO per process).
-Usage: python tools/bench_cosim.py [--duration 200] [--repeat 3]  (--repeat 5 gives steadier minima)
+Usage: python tools/bench_cosim.py [--duration 200] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def many_egos(tmp: Path, n: int) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=200.0, help="simulated seconds per run")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5, help="runs per mode; the best is kept (3 gives noisier minima)")
     args = ap.parse_args()
 
     best: dict[str, float] = {}
