@@ -105,3 +105,57 @@ def test_lane_change_wish_decoding():
     assert lane_change_wish(0, RIGHT | STRATEGIC | URGENT | 2048) == (0, False, False)  # blocked by right leader
     assert lane_change_wish(LEFT | SPEEDGAIN, 0) == (1, False, False)
     assert lane_change_wish(LEFT | SPEEDGAIN, RIGHT | STRATEGIC) == (-1, False, True)  # the route wins
+
+
+def test_pedals_for_force_invert_the_wheel_forces(sedan_mp):
+    from vdm_traffic.driver.longitudinal import pedals_for_force
+    from vdm_traffic.vehicle.backend import FloatOps
+    from vdm_traffic.vehicle.dynamics import max_drive_force
+    full = max_drive_force(20.0, 3, sedan_mp, FloatOps)
+    assert pedals_for_force(0.25 * full, 20.0, 3, sedan_mp) == pytest.approx((0.25, 0.0))
+    assert pedals_for_force(-0.5 * sedan_mp.brake_force, 20.0, 3, sedan_mp) == pytest.approx((0.0, 0.5))
+    assert pedals_for_force(2.0 * full, 20.0, 3, sedan_mp)[0] == pytest.approx(2.0)  # not clipped: saturation shows
+    # past the fuel cut no drive force exists: full throttle is what the force asks for
+    beyond = 1.01 * sedan_mp.omega_max * sedan_mp.wheel_radius / sedan_mp.ratios[0]
+    assert pedals_for_force(100.0, beyond, 0, sedan_mp) == (1.0, 0.0)
+
+
+def test_rate_limit_moves_at_most_the_allowed_change():
+    from vdm_traffic.vehicle.backend import rate_limit
+    assert rate_limit(0.0, 1.0, 0.2) == pytest.approx(0.2)
+    assert rate_limit(0.5, -1.0, 0.2) == pytest.approx(0.3)
+    assert rate_limit(0.5, 0.55, 0.2) == pytest.approx(0.55)
+
+
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+def test_grade_is_clamped_and_filtered_in_both_modes(tmp_path, mode):
+    """Both modes see (and record) the same grade: SUMO's slope clamped, then low-pass filtered."""
+    from vdm_traffic.cosim import CoSimulation
+    from vdm_traffic.scenario import load_scenario
+    from cosim_helpers import SHIPPED
+    scn = load_scenario(SHIPPED / "hilly_rural" / "scenario.toml", mode=mode)
+    sim = CoSimulation(scn, tmp_path / "out")
+    run = sim.runs[0]
+    run.grade = 0.0
+    gain, limit = sim._grade_gain, scn.spec.road.max_grade
+    assert 0.0 < gain < 1.0
+    sim._update_grade(run, 0.5 * limit)
+    assert run.grade == pytest.approx(gain * 0.5 * limit)
+    sim._update_grade(run, 10.0)  # a spike of noisy elevation data: clamped first
+    assert run.grade == pytest.approx(gain * 0.5 * limit + gain * (limit - gain * 0.5 * limit))
+
+
+def test_kinematic_rows_record_the_filtered_grade(tmp_path, sedan_mp):
+    from vdm_traffic.cosim import CoSimulation
+    from vdm_traffic.scenario import load_scenario
+    from vdm_traffic.sumo.adapter import EgoReading
+    from cosim_helpers import SHIPPED
+    sim = CoSimulation(load_scenario(SHIPPED / "hilly_rural" / "scenario.toml", mode="kinematic"), tmp_path / "o")
+    run = sim.runs[0]
+    run.grade = 0.0
+    reading = EgoReading(0.0, 0.0, 0.0, 0.0, 15.0, 0.0, "e_0", 0, "e", 10.0, 0.0, 0.2, 15.0, "", math.nan,
+                         math.nan, 0, False, False, 0)
+    row = sim._kinematic_row(run, reading)
+    assert run.grade == pytest.approx(sim._grade_gain * 0.2)  # filtered like the dynamic ego's, not the raw slope
+    f_grade = row[19]
+    assert f_grade == pytest.approx(run.mp.mass * 9.80665 * math.sin(run.grade))

@@ -27,7 +27,7 @@ import numpy as np
 
 from vdm_traffic import __version__
 from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
-from vdm_traffic.driver.longitudinal import road_load
+from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
@@ -35,8 +35,8 @@ from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder, write_fcd, write
 from vdm_traffic.scenario import Ego, Scenario
 from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
-from vdm_traffic.vehicle.backend import FloatOps
-from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm, max_drive_force
+from vdm_traffic.vehicle.backend import FloatOps, clip
+from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm
 from vdm_traffic.vehicle.integrate import step as vehicle_step, stepper, substeps
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params,
                                        stack_fields, stack_params, stack_states, unstack_state)
@@ -231,7 +231,7 @@ class CoSimulation:
         if not self.dynamic:
             return False
         # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
-        run.grade += (self._clamp_grade(r.slope) - run.grade) * self._grade_gain
+        self._update_grade(run, r.slope)
         run.road = self._road(run, r.edge)
         self._update_path(sumo, run, r, t)
         v_sumo = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
@@ -266,8 +266,8 @@ class CoSimulation:
             run = self.by_id.get(vid)
             if run is not None and run.status == "active":
                 _end(run, "arrived", t)
-        for run in self.runs:
-            if run.status == "active" and self.dynamic:
+        for run in self.runs if self.dynamic else ():
+            if run.status == "active":
                 sumo.publish_speed(run.id, run.state.vx, run.forces.ax)
                 run.speed_in_last_step, run.published_speed = run.published_speed, run.state.vx
 
@@ -305,8 +305,12 @@ class CoSimulation:
         return Road(run.grade, self._bank.get(edge, 0.0), self._friction.get(edge, 0.0))
 
     def _clamp_grade(self, slope: float) -> float:
-        g = self._max_grade
-        return -g if slope < -g else g if slope > g else slope
+        return clip(slope, -self._max_grade, self._max_grade)
+
+    def _update_grade(self, run: EgoRun, slope: float) -> None:
+        """The grade the ego sees (and records), both modes: SUMO's slope clamped and low-pass
+        filtered (noisy elevation data)."""
+        run.grade += (self._clamp_grade(slope) - run.grade) * self._grade_gain
 
     def _advance(self, sumo: Sumo, runs: list[EgoRun], t: float) -> None:
         """Driver and vehicle model over one SUMO step for all driving egos, then push their poses.
@@ -318,17 +322,15 @@ class CoSimulation:
         n = self.control_steps
         h = dt / n
         for j in range(n):
-            actions = []
             for run in runs:
                 act = drive(t + j * h, run.state, run.v_target, dt - j * h, run.path, run.memory, run.mp, run.road,
                             cfg, run.k_us, h, run.delay_line)
                 run.memory, run.controls = act.memory, act.controls
-                actions.append(act.controls)
             if len(runs) < BATCH_MIN_EGOS:
                 for run in runs:
                     run.state, run.forces = run.step_vehicle(run.state, run.controls, run.road)
             else:
-                states, forces = vehicle_step(stack_states([r.state for r in runs]), stack_fields(Controls, actions),
+                states, forces = vehicle_step(stack_states([r.state for r in runs]), stack_fields(Controls, [r.controls for r in runs]),
                                               self._batch_params(runs), stack_fields(Road, [r.road for r in runs]), h,
                                               cfg.max_substep)
                 for i, run in enumerate(runs):
@@ -432,15 +434,14 @@ class CoSimulation:
         yaw_rate = 0.0 if run.prev_yaw is None else math.remainder(r.yaw - run.prev_yaw, 2 * math.pi) / self.dt
         run.prev_yaw = r.yaw
         v, a = r.speed, r.acceleration
-        run.grade = self._clamp_grade(r.slope)
+        self._update_grade(run, r.slope)
         road = self._road(run, r.edge)
         gear = gear_for_speed(v, mp)
         f_aero, f_roll, f_grade = road_load(v, mp, road)
-        need = mp.mass * a + f_aero + f_roll + f_grade  # inverse model
-        drive_max = max_drive_force(v, gear, mp, FloatOps)
+        need = required_force(v, a, mp, road)  # the inverse model, as the driver uses it
+        throttle, brake = pedals_for_force(need, v, gear, mp)
+        throttle, brake = min(throttle, 1.0), min(brake, 1.0)
         f_drive, f_brake = max(need, 0.0), max(-need, 0.0)
-        throttle = min(f_drive / drive_max, 1.0) if drive_max > 0 else 0.0
-        brake = min(f_brake / mp.brake_force, 1.0)
         delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
         ay = v * yaw_rate
         rpm = engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps)

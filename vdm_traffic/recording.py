@@ -95,7 +95,7 @@ def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float
     import math
     from xml.sax.saxutils import quoteattr
 
-    from vdm_traffic.sumo.convert import sumo_angle
+    from vdm_traffic.sumo.convert import front_from_cog, sumo_angle
 
     idx = {name: i for i, name in enumerate(TRAJECTORY_COLUMNS)}
     by_time: dict[float, list[tuple]] = {}
@@ -109,8 +109,7 @@ def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float
                 fh.write(f'    <timestep time="{t:.2f}">\n')
                 for r in by_time[t]:
                     ego, yaw = r[idx["ego"]], r[idx["yaw"]]
-                    d = cog_to_front[ego]
-                    x, y = r[idx["x"]] + d * math.cos(yaw), r[idx["y"]] + d * math.sin(yaw)
+                    x, y = front_from_cog(r[idx["x"]], r[idx["y"]], yaw, cog_to_front[ego])
                     speed = math.hypot(r[idx["vx"]], r[idx["vy"]])
                     pos = r[idx["lane_pos"]]
                     fh.write(f'        <vehicle id={quoteattr(ego)} x="{x:.2f}" y="{y:.2f}" z="{r[idx["z"]]:.2f}" '

@@ -17,6 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
 from vdm_traffic.driver.path import LanePath
+from vdm_traffic.sumo.convert import front_from_cog
+from vdm_traffic.vehicle.backend import rate_limit
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
@@ -85,12 +87,6 @@ def understeer_gradient(mp: ModelParams) -> float:
     return mp.mass / mp.wheelbase * (mp.lr / mp.c_front - mp.lf / mp.c_rear)
 
 
-def _rate_limit(previous: float, wanted: float, rate: float, dt: float) -> float:
-    step = rate * dt
-    change = wanted - previous
-    return previous + (step if change > step else -step if change < -step else change)
-
-
 class Actuation(NamedTuple):
     controls: Controls
     memory: DriverMemory
@@ -114,9 +110,7 @@ def drive(
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
     to reach speed v_target [m/s] in time_to_target [s] and track `path`."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
-    c, s = math.cos(state.yaw), math.sin(state.yaw)
-    fx, fy = state.x + mp.cog_to_front * c, state.y + mp.cog_to_front * s
-    proj = path.project(fx, fy, memory.hint)
+    proj = path.project(*front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front), memory.hint)
     offset = proj.offset - lane_change_offset(memory.lane_change, proj.s)
     heading_error = math.remainder(state.yaw - path.heading(proj.s), 2.0 * math.pi)
     kappa = path.curvature(proj.s + state.vx * cfg.preview_time)
@@ -130,9 +124,9 @@ def drive(
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(Controls(*wanted))
         wanted = delay_line.popleft()
-    throttle = _rate_limit(memory.throttle, wanted[0], cfg.throttle_rate, dt)
-    brake = _rate_limit(memory.brake, wanted[1], cfg.brake_rate, dt)
-    steer = _rate_limit(memory.steer, wanted[2], cfg.steer_rate, dt)
+    throttle = rate_limit(memory.throttle, wanted[0], cfg.throttle_rate * dt)
+    brake = rate_limit(memory.brake, wanted[1], cfg.brake_rate * dt)
+    steer = rate_limit(memory.steer, wanted[2], cfg.steer_rate * dt)
     # no integral action while the reference itself moves (lane change): it would wind up
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,

@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.backend import FloatOps, rate_limit
 from vdm_traffic.vehicle.dynamics import max_drive_force
 from vdm_traffic.vehicle.state import GRAVITY, ModelParams, Road
 import math
@@ -50,6 +50,15 @@ def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float
     return mp.mass * accel + f_aero + f_roll + f_grade
 
 
+def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams) -> tuple[float, float]:
+    """(throttle, brake) giving wheel force `force` [N] at speed v in `gear`, not yet clipped to 1:
+    through the full-load wheel force, or the full-brake force (throttle 1 when no drive force exists)."""
+    if force >= 0.0:
+        drive_max = max_drive_force(v, gear, mp, FloatOps)
+        return (force / drive_max if drive_max > 0.0 else 1.0), 0.0
+    return 0.0, -force / mp.brake_force
+
+
 def longitudinal_command(
     v: float,
     v_target: float,
@@ -70,15 +79,8 @@ def longitudinal_command(
     ki_term = gains.ki * integral
     accel = accel_target + gains.kp * error + ki_term
     if gains.max_jerk is not None:
-        step = gains.max_jerk * dt
-        accel = accel_before + (step if accel - accel_before > step else -step if accel - accel_before < -step
-                                else accel - accel_before)
-    force = required_force(v, accel, mp, road)
-    if force >= 0.0:
-        drive_max = max_drive_force(v, gear, mp, FloatOps)
-        throttle, brake = (force / drive_max if drive_max > 0.0 else 1.0), 0.0
-    else:
-        throttle, brake = 0.0, -force / mp.brake_force
+        accel = rate_limit(accel_before, accel, gains.max_jerk * dt)
+    throttle, brake = pedals_for_force(required_force(v, accel, mp, road), v, gear, mp)
     saturated = throttle > 1.0 or brake > 1.0
     if not saturated and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond

@@ -19,6 +19,11 @@ def clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+def rate_limit(previous: float, wanted: float, max_change: float) -> float:
+    """`wanted`, moved from `previous` by at most max_change (>= 0) either way."""
+    return previous + clip(wanted - previous, -max_change, max_change)
+
+
 class FloatOps:
     """Scalars: `math` functions and Python conditionals."""
 

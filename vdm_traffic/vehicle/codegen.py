@@ -44,6 +44,11 @@ _GLOBALS = {"_sin": math.sin, "_cos": math.cos, "_tan": math.tan, "_tanh": math.
             "_tuple_new": tuple.__new__}  # what a NamedTuple's own __new__ calls, without its Python frame
 
 
+def _binary(op: str, reflected: bool = False) -> Callable[[Any, Any], Any]:
+    """The operator method recording `op` (reflected: Python called b.__rop__(a) for a op b)."""
+    return (lambda a, b: _op(op, b, a)) if reflected else (lambda a, b: _op(op, a, b))
+
+
 class Sym:
     """A traced value: an input, or an operation on traced values and constants."""
 
@@ -61,24 +66,18 @@ class Sym:
     def __eq__(self, other: object) -> bool:
         raise TypeError("== on a traced value")
 
+    def __neg__(self) -> Sym:
+        return _op("neg", self)
+
     __hash__ = object.__hash__
-    __add__ = lambda a, b: _op("add", a, b)  # noqa: E731
-    __radd__ = lambda a, b: _op("add", b, a)  # noqa: E731
-    __sub__ = lambda a, b: _op("sub", a, b)  # noqa: E731
-    __rsub__ = lambda a, b: _op("sub", b, a)  # noqa: E731
-    __mul__ = lambda a, b: _op("mul", a, b)  # noqa: E731
-    __rmul__ = lambda a, b: _op("mul", b, a)  # noqa: E731
-    __truediv__ = lambda a, b: _op("div", a, b)  # noqa: E731
-    __rtruediv__ = lambda a, b: _op("div", b, a)  # noqa: E731
-    __neg__ = lambda a: _op("neg", a)  # noqa: E731
-    __lt__ = lambda a, b: _op("lt", a, b)  # noqa: E731
-    __gt__ = lambda a, b: _op("gt", a, b)  # noqa: E731
-    __le__ = lambda a, b: _op("le", a, b)  # noqa: E731
-    __ge__ = lambda a, b: _op("ge", a, b)  # noqa: E731
-    __and__ = lambda a, b: _op("and", a, b)  # noqa: E731
-    __rand__ = lambda a, b: _op("and", b, a)  # noqa: E731
-    __or__ = lambda a, b: _op("or", a, b)  # noqa: E731
-    __ror__ = lambda a, b: _op("or", b, a)  # noqa: E731
+    __add__, __radd__ = _binary("add"), _binary("add", reflected=True)
+    __sub__, __rsub__ = _binary("sub"), _binary("sub", reflected=True)
+    __mul__, __rmul__ = _binary("mul"), _binary("mul", reflected=True)
+    __truediv__, __rtruediv__ = _binary("div"), _binary("div", reflected=True)
+    __and__, __rand__ = _binary("and"), _binary("and", reflected=True)
+    __or__, __ror__ = _binary("or"), _binary("or", reflected=True)
+    # comparisons have no reflected form: Python calls b > a for a < b
+    __lt__, __gt__, __le__, __ge__ = _binary("lt"), _binary("gt"), _binary("le"), _binary("ge")
 
 
 def _op(op: str, *args: Any) -> Sym:
