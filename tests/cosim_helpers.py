@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from vdm_traffic.recording import rows_of, table_columns
+
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "sumo_scenarios"
 
@@ -28,9 +30,5 @@ def run_scenario(scenario: Path, out: Path, *extra: str) -> dict:
 
 
 def trajectory(out: Path, ego: str | None = None) -> dict[str, np.ndarray]:
-    table = pq.read_table(out / "trajectory.parquet")
-    cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
-    if ego is not None:
-        mine = cols["ego"] == ego
-        cols = {k: v[mine] for k, v in cols.items()}
-    return cols
+    cols = table_columns(pq.read_table(out / "trajectory.parquet"))
+    return cols if ego is None else rows_of(cols, ego)

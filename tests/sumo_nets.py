@@ -6,9 +6,9 @@ import subprocess
 import textwrap
 from pathlib import Path
 
-import sumo
+from vdm_traffic.sumo.adapter import sumo_binary
 
-NETCONVERT = str(Path(sumo.SUMO_HOME) / "bin" / "netconvert")
+NETCONVERT = sumo_binary("netconvert")
 
 EGO_TYPE = '<vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="6.0" sigma="0" speedDev="0"/>'
 CAR_TYPE = '<vType id="car" sigma="0" speedDev="0"/>'

@@ -177,9 +177,12 @@ timeout = 4.0
     ('scenarios = []\n', "scenarios: List should have at least 1 item"),
     ('scenarios = ["{rb}"\n', "not valid TOML"),
     ('scenarios = ["{rb}"]\n[fields]\n"road.no_such_field" = [1]\n', "road.no_such_field: unknown key"),
+    ('scenarios = ["{rb}"]\n[fields]\n"sumo.seed" = [1]\n', "set by the matrix's own tables"),
+    ('scenarios = ["{rb}", "{rb_alias}"]\n', "two matrix entries make the same run"),
 ])
 def test_malformed_matrix_is_one_line_and_writes_nothing(tmp_path, body, message):
-    matrix = _matrix(tmp_path, body.format(rb=ROUNDABOUT))
+    alias = ROUNDABOUT.parent / ".." / ROUNDABOUT.parent.name / ROUNDABOUT.name  # the same file, another path
+    matrix = _matrix(tmp_path, body.format(rb=ROUNDABOUT, rb_alias=alias))
     out = tmp_path / "out"
     with pytest.raises(InputError) as info:
         run_batch(matrix, out, progress=False)

@@ -151,3 +151,22 @@ C.CoSimulation(load_scenario(sys.argv[1]), Path(sys.argv[2])).run()
     for ego in ("a", "b"):
         assert summary["egos"][ego]["end_reason"] == "arrived"
         assert summary["egos"][ego]["lateral_offset_max_m"] <= 0.5
+
+
+def test_inserted_egos_have_no_random_speed_factor():
+    """An inserted ego's type has no speed deviation: SUMO's intention for it is the lane's limit."""
+    code = f"""
+import libsumo
+from vdm_traffic.sumo.adapter import Sumo
+sumo = Sumo(["-c", "{SHIPPED / 'highway_merge' / 'highway_merge.sumocfg'}", "--no-step-log", "--seed", "7"])
+vtype = sumo.ego_type("vdm_ego_type", 4.7, 1.85)
+for i in range(3):
+    sumo.add_vehicle(f"e{{i}}", ["hw_in", "hw_merge", "hw_out"], 1.0 + i, vtype)
+while len(set(libsumo.vehicle.getIDList()) & {{"e0", "e1", "e2"}}) < 3:
+    sumo.step()
+print(*(libsumo.vehicle.getSpeedFactor(f"e{{i}}") for i in range(3)))
+sumo.close()
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert [float(v) for v in proc.stdout.split()] == [1.0, 1.0, 1.0]

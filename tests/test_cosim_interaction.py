@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from cosim_helpers import SHIPPED, run_scenario, trajectory
 from sumo_nets import priority_crossing, stop_and_follower
+from vdm_traffic.vehicle.params import load_preset
+
+SEDAN = load_preset("midsize-sedan")  # the scenarios' default ego
 
 pytestmark = pytest.mark.sumo
 
 
 def _sumo_speeds(scenario, out, watch, until):
     """Run the scenario in a subprocess, recording SUMO's view of `watch` vehicles every step."""
-    import subprocess
-    import sys
     code = f"""
 import json, sys
 from pathlib import Path
@@ -37,9 +41,7 @@ print(json.dumps(seen))
     proc = subprocess.run([sys.executable, "-c", code, str(scenario), str(out)], capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    import json
-    return {k: np.array([row[:2] + row[3:] for row in v], dtype=float) | 0 if False else v
-            for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def test_follower_slows_when_the_dynamic_ego_brakes(tmp_path):
@@ -56,11 +58,12 @@ def test_follower_slows_when_the_dynamic_ego_brakes(tmp_path):
     assert fol[:, 1].max() > 15.0  # it was driving
     assert fol[during, 1].min() < 1.0  # and it slowed to a stop behind the ego (SUMO's own speed of it)
     # it stayed behind the ego's front bumper minus its length
-    ego_front = {round(t, 1): x for t, x in zip(ego["t"], ego["x"] + 2.0 * np.cos(ego["yaw"]))}
+    to_front = SEDAN.lf + SEDAN.front_overhang
+    ego_front = {round(t, 1): x for t, x in zip(ego["t"], ego["x"] + to_front * np.cos(ego["yaw"]))}
     for t, v, lane, pos, x, y in seen["follower"]:
         if round(t, 1) in ego_front:
-            assert x < ego_front[round(t, 1)] - 4.7 + 0.1
-    summary = __import__("json").loads((tmp_path / "out" / "summary.json").read_text())
+            assert x < ego_front[round(t, 1)] - SEDAN.length + 0.1
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["egos"]["ego"]["collisions"] == 0 and not summary["events"]
 
 
@@ -76,7 +79,7 @@ def test_minor_road_vehicle_yields_to_the_dynamic_ego(tmp_path):
     # and it slowed down for the ego on its way
     speeds_before = [v for t, v, lane, *_ in minor if lane == "sc_0"]
     assert min(speeds_before) < 8.0
-    summary = __import__("json").loads((tmp_path / "out" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert not summary["events"]
 
 

@@ -107,9 +107,9 @@ def test_red_light_stop_wait_go_no_creep_no_rollback(dynamic_runs):
         assert np.ptp(c["x"][s:e]) == 0.0 and np.ptp(c["y"][s:e]) == 0.0 and np.ptp(c["yaw"][s:e]) == 0.0
         assert c["lane_pos"][s] > 0 and not c["lane"][s].startswith(":")
         assert v[min(e + 50, len(v) - 1)] > 3.0
-    # it stopped for a signal: the next SUMO-driven speed wish was zero while nothing was just ahead
+    # it stopped for a signal, not behind a vehicle: nothing just ahead
     s = starts[0]
-    assert np.isnan(c["gap"][s]) or c["gap"][s] > 5.0 or c["leader"][s] != ""
+    assert c["leader"][s] == "" or c["gap"][s] > 5.0
 
 
 def test_lane_changes_happen_smoothly(dynamic_runs):

@@ -159,3 +159,11 @@ def test_kinematic_rows_record_the_filtered_grade(tmp_path, sedan_mp):
     assert run.grade == pytest.approx(sim._grade_gain * 0.2)  # filtered like the dynamic ego's, not the raw slope
     f_grade = row[19]
     assert f_grade == pytest.approx(run.mp.mass * 9.80665 * math.sin(run.grade))
+
+
+def test_partial_longitudinal_table_keeps_the_cosim_defaults():
+    from vdm_traffic.driver.driver import COSIM_LONGITUDINAL, DriverConfig
+    assert DriverConfig().longitudinal.kp == COSIM_LONGITUDINAL["kp"]
+    gains = DriverConfig.model_validate({"longitudinal": {"ki": 0.1}}).longitudinal
+    assert gains.kp == COSIM_LONGITUDINAL["kp"] and gains.ki == 0.1
+    assert DriverConfig.model_validate({"longitudinal": {"kp": 2.0}}).longitudinal.kp == 2.0

@@ -359,10 +359,9 @@ def test_shipped_run_agrees_with_summary(tmp_path):
         for name, metric in m.items():
             assert metric.name == name and metric.unit == METRIC_UNITS[name]
             assert metric.valid == (metric.value is not None) and (metric.valid or metric.note)
-        basic = summary["egos"][ego]
-        for name in ("travel_time_s", "distance_m", "mean_speed_mps", "speed_error_rms_mps", "speed_error_max_mps",
-                     "lateral_offset_rms_m", "lateral_offset_max_m", "collisions", "teleports"):
-            assert m[name].value == pytest.approx(basic[name]), name
+        recorded = summary["egos"][ego]
+        for name, metric in m.items():  # summary.json and the recording read back give the same figures
+            assert (recorded[name] is None) if metric.value is None else metric.value == pytest.approx(recorded[name]), name
         # a real drive: every row metric is computable, and physically sane
         assert m["travel_time_s"].valid and m["distance_m"].value > 500
         assert 0 < m["accel_long_max_mps2"].value < 12 and 0 < m["yaw_rate_max_radps"].value < 2

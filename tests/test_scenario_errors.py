@@ -94,3 +94,14 @@ def test_good_scenario_resolves_paths_and_defaults():
     assert len(scn.config_hash()) == 16
     args = scn.sumo_args()
     assert "--collision.action" in args and "warn" in args and "--collision.check-junctions" in args
+
+
+def test_a_directory_given_as_a_file_is_a_one_line_error(tmp_path):
+    """run/compare/batch/--params on a directory: one line naming it, exit 2, no traceback."""
+    for args in (["run", str(SHIPPED)], ["batch", str(SHIPPED), "--out", str(tmp_path / "b")],
+                 ["maneuver", "accel", "--params", str(SHIPPED), "--out", str(tmp_path / "a.csv")]):
+        proc = run_cli(*args)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert "is a directory" in proc.stderr and "Traceback" not in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())

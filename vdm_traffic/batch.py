@@ -37,8 +37,7 @@ from typing import Annotated, Any, Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from vdm_traffic._toml import tomllib
-from vdm_traffic.errors import InputError, describe_validation_error
+from vdm_traffic.errors import InputError, check_out_dir, describe_validation_error, one_line, read_toml
 
 EXECUTORS = ("process", "ray")
 STATUS_FILE = "status.json"
@@ -176,15 +175,7 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
 
     path = Path(path)
     source = str(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"{source}: matrix file not found") from None
-    except IsADirectoryError:
-        raise InputError(f"{source}: is a directory, not a matrix file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"{source}: not valid TOML: {err}") from None
+    raw = read_toml(path, "matrix file")
     try:
         spec = MatrixSpec.model_validate(raw)
     except ValidationError as err:
@@ -225,7 +216,7 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
 
     o_keys, d_keys, f_keys = list(spec.overrides), list(spec.driver), list(spec.fields)
     runs: list[RunSpec] = []
-    ids: dict[str, dict] = {}
+    seen: dict[str, dict] = {}  # resolved configuration hash -> coordinates: one run per configuration
     for (s_name, s_path), (v_name, vehicle), seed, mode, o_vals, d_vals, f_vals in itertools.product(
             scenarios, vehicles, spec.seeds, spec.modes, itertools.product(*spec.overrides.values()),
             itertools.product(*spec.driver.values()), itertools.product(*spec.fields.values())):
@@ -241,23 +232,17 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
         except InputError as err:
             where = ", ".join(f"{k}={v}" for k, v in coords.items())
             raise InputError(f"{source}: run ({where}): {err}") from None
-        run_id = _run_id(scn.config_hash(), coords)
-        if run_id in ids:
-            raise InputError(f"{source}: two matrix entries make the same run ({ids[run_id]} and {coords})")
-        ids[run_id] = coords
+        config = scn.config_hash()
+        if config in seen:  # e.g. one scenario named by two paths
+            raise InputError(f"{source}: two matrix entries make the same run ({seen[config]} and {coords})")
+        seen[config] = coords
+        run_id = _run_id(config, coords)
         runs.append(RunSpec(run_id, coords, s_path, vehicle, seed, mode, task["overrides"], task["driver"],
                             task["fields"], spec.duration, spec.timeout, tuple(e.spec.id for e in scn.egos)))
     return spec, runs
 
 
 # -- one run (in a worker) -----------------------------------------------------------------------
-def _one_line(err: BaseException) -> str:
-    text = " ".join(str(err).split())
-    if isinstance(err, InputError) and text:
-        return text
-    return f"{type(err).__name__}: {text}" if text else type(err).__name__
-
-
 def _scalar(v: Any) -> Any:
     if v is None or isinstance(v, (bool, int, str)):
         return v
@@ -282,7 +267,7 @@ def _ego_metrics(run_dir: Path, summary: dict[str, Any]) -> tuple[dict[str, dict
             for ego, metrics in run_metrics(run_dir).items():
                 out[ego] = {k: _scalar(v) for k, v in metrics_row(metrics).items()}
         except Exception as err:  # noqa: BLE001 - a metrics bug must not lose the run
-            note, out = f"run_metrics failed: {_one_line(err)}", {}
+            note, out = f"run_metrics failed: {one_line(err)}", {}
     for ego, s in egos.items():
         row = {k: _scalar(s.get(k)) for k in base_keys}
         if ego in out:
@@ -315,7 +300,7 @@ def execute_run(task: dict[str, Any], run_dir: Path) -> dict[str, Any]:
                   if str(m.get("end_reason") or "").startswith("error:")]
         status["status"], status["reason"] = ("failed", "; ".join(errors)) if errors else ("ok", None)
     except Exception as err:  # noqa: BLE001 - recorded as a failed run
-        status["reason"] = _one_line(err)
+        status["reason"] = one_line(err)
         status["traceback"] = traceback.format_exc()
     status["wall_time_s"] = time.perf_counter() - t0
     write_json(status, run_dir / STATUS_FILE)
@@ -636,10 +621,10 @@ class _RayPool:
                     try:
                         status, files = ray.get(slot["ref"])
                     except ray.exceptions.RayActorError as err:
-                        self._fail(i, runs_dir, on_done, f"worker died: {_one_line(err)[:300]}")
+                        self._fail(i, runs_dir, on_done, f"worker died: {one_line(err)[:300]}")
                         continue
                     except Exception as err:  # noqa: BLE001
-                        self._fail(i, runs_dir, on_done, _one_line(err)[:300])
+                        self._fail(i, runs_dir, on_done, one_line(err)[:300])
                         continue
                     partial = runs_dir / (run.run_id + PARTIAL_SUFFIX)
                     if partial.exists():
@@ -695,8 +680,7 @@ def run_batch(matrix_path: Path, out_dir: Path, workers: int = 2, executor: str 
     if address is not None and executor != "ray":
         raise InputError("--address only applies to --executor ray")
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out {out_dir}: exists and is not a directory")
+    check_out_dir(out_dir)
     if executor == "ray":
         try:
             import ray  # noqa: F401

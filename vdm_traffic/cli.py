@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 from vdm_traffic import __version__
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
-from vdm_traffic.errors import InputError
+from vdm_traffic.errors import InputError, check_out_dir
 
 EXIT_BAD_INPUT = 2
 
@@ -143,8 +143,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode)
     out = Path(args.out) if args.out else Path("runs") / f"{scn.path.stem}-{scn.spec.driver.mode}"
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a directory")
+    check_out_dir(out)
     if args.gui and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
     with sumo_messages_to_log_only() as console:

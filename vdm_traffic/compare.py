@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
-from vdm_traffic.errors import InputError
+from vdm_traffic.errors import InputError, check_out_dir
 from vdm_traffic.recording import write_json
 from vdm_traffic.report import MODES, write_compare_report
 
@@ -65,8 +65,7 @@ def _traffic_patch(run_dir: Path):
 
 def _check_out_dir(out_dir: Path) -> None:
     """DIR may be new, empty, or an earlier compare output (then its outputs are replaced)."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out {out_dir}: exists and is not a directory")
+    check_out_dir(out_dir)
     if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MARKER).is_file():
         raise InputError(f"--out {out_dir}: exists, is not empty and is not a compare directory "
                          f"(no {MARKER}); choose a new directory")

@@ -26,12 +26,13 @@ from typing import Any, Callable
 import numpy as np
 
 from vdm_traffic import __version__
+from vdm_traffic.errors import one_line
 from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
 from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
-from vdm_traffic.recording import TRAJECTORY_COLUMNS, Recorder, write_fcd, write_json, write_table
+from vdm_traffic.recording import Recorder, rows_of, table_columns, write_fcd, write_json, write_table
 from vdm_traffic.scenario import Ego, Scenario
 from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
@@ -107,7 +108,6 @@ class EgoRun:
     delay_line: Any = None
     step_vehicle: Any = None  # the vehicle model over one control period (integrate.stepper)
     collisions: list[dict[str, Any]] = field(default_factory=list)
-    steps: int = 0
 
     @property
     def id(self) -> str:
@@ -182,7 +182,7 @@ class CoSimulation:
         except SumoError as err:
             failure = f"error: {err}"
         except Exception as err:  # noqa: BLE001 - any fault ends the run with its reason and keeps the recording
-            failure = f"error: {type(err).__name__}: {err}".splitlines()[0]
+            failure = f"error: {one_line(err)}"
         finally:
             t_end = self._safe_time(sumo)
             if sumo is not None:
@@ -422,7 +422,6 @@ class CoSimulation:
         else:
             row_state = self._kinematic_row(run, r)
             lane_change = curve = False
-        run.steps += 1
         self.recorder.add((t, run.id, *row_state, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
                            r.leader, r.gap, r.leader_speed, r.slope, run.grade, _in_junction(sumo, r.lane),
                            lane_change, curve))
@@ -454,17 +453,16 @@ class CoSimulation:
         write_table(table, self.out_dir / "trajectory.parquet")
         if self.scn.spec.output.fcd:
             write_fcd(self.out_dir / "fcd.xml", self.recorder.rows, {r.id: r.mp.cog_to_front for r in self.runs})
-        cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in TRAJECTORY_COLUMNS}
+        cols = table_columns(table)
         log = self.out_dir / "sumo.log"
         emergency = parse_emergency_brakings(log.read_text(errors="replace")) if log.is_file() else None
         egos = {}
         for run in self.runs:
-            mine = cols["ego"] == run.id
-            per = {name: values[mine] for name, values in cols.items()}
+            per = rows_of(cols, run.id)
             m = metrics_row(ego_metrics(per, self.dt, self.events, emergency, run.id))
             egos[run.id] = {
                 "end_reason": run.end_reason, "depart_time": run.depart_time, "end_time": finite(run.end_time),
-                "vehicle": run.ego.vehicle.name, "rows": int(mine.sum()), "collision_events": run.collisions,
+                "vehicle": run.ego.vehicle.name, "rows": len(per["t"]), "collision_events": run.collisions,
                 **{k: finite(v) for k, v in m.items()},
             }
         summary = {

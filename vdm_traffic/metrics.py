@@ -1,8 +1,8 @@
 """Metrics of one ego's recording (columns of `recording.TRAJECTORY_COLUMNS`).
 
-A metric that cannot be computed is None (never a made-up 0). `basic_metrics` gives the figures of
-summary.json; `ego_metrics` / `run_metrics` give the full set as `Metric`s (name, value, unit,
-validity, note), `metrics_row` flattens them for tables.
+A metric that cannot be computed is None (never a made-up 0). `ego_metrics` / `run_metrics` give
+the full set as `Metric`s (name, value, unit, validity, note), the set summary.json carries per
+ego; `metrics_row` flattens them for tables.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
+
+from vdm_traffic.recording import STRING_COLUMNS
 
 SETTLE_TIME = 2.0  # s after departure excluded from tracking metrics (initial transient)
 SATURATED = 0.99  # pedal (or steer) position treated as "the vehicle cannot follow"
@@ -107,7 +109,6 @@ HEADWAY_MIN_SPEED = 1.0  # m/s: below, gap / v explodes and says nothing about f
 EMERGENCY_WINDOW = 2.0  # s either side of a warning in which the ego must have been on its lane
 CONSECUTIVE = 1.5  # rows further apart than this many step lengths are not consecutive (a gap in the recording)
 
-_STRING_COLS = ("ego", "lane", "leader")
 
 
 class Metric(NamedTuple):
@@ -213,7 +214,7 @@ def ego_metrics(cols: Mapping[str, np.ndarray], step_length: float, events: Sequ
     elif len(present) > 1 or (present and present[0] != ego):
         mine = ids == ego
         cols = {k: v[mine] for k, v in cols.items()}
-    for name in _STRING_COLS:
+    for name in STRING_COLUMNS:
         if name in cols:
             cols[name] = _string_array(cols[name])
     t = cols["t"].astype(float)
@@ -227,7 +228,7 @@ def ego_metrics(cols: Mapping[str, np.ndarray], step_length: float, events: Sequ
     pairs = _pairs(t, step_length) if n > 1 else np.zeros(0, bool)
     vx, vy = cols["vx"].astype(float), cols["vy"].astype(float)
 
-    # -- travel (the same figures as basic_metrics, which summary.json reports)
+    # -- travel
     if n < 2:
         for name in ("travel_time_s", "distance_m", "mean_speed_mps"):
             put(_invalid(name, few))
@@ -334,10 +335,6 @@ def metrics_row(metrics: Mapping[str, Metric]) -> dict[str, float | int | None]:
     return {name: (m.value if m.valid else None) for name, m in metrics.items()}
 
 
-def _one_line(err: BaseException) -> str:
-    return " ".join(str(err).split()) or type(err).__name__
-
-
 def run_metrics(run_dir: Path) -> dict[str, dict[str, Metric]]:
     """Per-ego metrics of a finished run: run_dir/trajectory.parquet, summary.json (step_length,
     events, the ego list) and sumo.log if present (without it, emergency_brakings_near_ego is invalid).
@@ -346,8 +343,8 @@ def run_metrics(run_dir: Path) -> dict[str, dict[str, Metric]]:
     row metrics). A missing or unreadable file raises InputError naming it."""
     import pyarrow.parquet as pq
 
-    from vdm_traffic.errors import InputError
-    from vdm_traffic.recording import TRAJECTORY_COLUMNS
+    from vdm_traffic.errors import InputError, one_line
+    from vdm_traffic.recording import TRAJECTORY_COLUMNS, rows_of, table_columns
 
     run_dir = Path(run_dir)
     traj_path, summary_path, log_path = run_dir / "trajectory.parquet", run_dir / "summary.json", run_dir / "sumo.log"
@@ -356,7 +353,7 @@ def run_metrics(run_dir: Path) -> dict[str, dict[str, Metric]]:
     except FileNotFoundError:
         raise InputError(f"{traj_path}: not found") from None
     except Exception as err:  # noqa: BLE001 - any pyarrow failure means a corrupt file
-        raise InputError(f"{traj_path}: cannot read: {_one_line(err)}") from None
+        raise InputError(f"{traj_path}: cannot read: {one_line(err)}") from None
     missing = [c for c in TRAJECTORY_COLUMNS if c not in table.column_names]
     if missing:
         raise InputError(f"{traj_path}: missing column(s) {', '.join(missing)}")
@@ -365,7 +362,7 @@ def run_metrics(run_dir: Path) -> dict[str, dict[str, Metric]]:
     except FileNotFoundError:
         raise InputError(f"{summary_path}: not found") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise InputError(f"{summary_path}: cannot read: {_one_line(err)}") from None
+        raise InputError(f"{summary_path}: cannot read: {one_line(err)}") from None
     if not isinstance(summary, dict):
         raise InputError(f"{summary_path}: not a JSON object")
     step = summary.get("step_length")
@@ -382,13 +379,9 @@ def run_metrics(run_dir: Path) -> dict[str, dict[str, Metric]]:
         try:
             emergency = parse_emergency_brakings(log_path.read_text(errors="replace"))
         except OSError as err:
-            raise InputError(f"{log_path}: cannot read: {_one_line(err)}") from None
+            raise InputError(f"{log_path}: cannot read: {one_line(err)}") from None
 
-    cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in TRAJECTORY_COLUMNS}
-    ids = _string_array(cols["ego"])
-    egos = list(egos_listed) + [e for e in dict.fromkeys(ids.tolist()) if e not in egos_listed]
-    out = {}
-    for ego in egos:
-        mine = ids == ego
-        out[ego] = ego_metrics({k: v[mine] for k, v in cols.items()}, float(step), events, emergency, ego)
-    return out
+    cols = table_columns(table.select(list(TRAJECTORY_COLUMNS)))
+    cols["ego"] = _string_array(cols["ego"])
+    egos = list(egos_listed) + [e for e in dict.fromkeys(cols["ego"].tolist()) if e not in egos_listed]
+    return {ego: ego_metrics(rows_of(cols, ego), float(step), events, emergency, ego) for ego in egos}

@@ -44,6 +44,17 @@ def write_table(columns: Mapping[str, Any] | pa.Table, path: str | Path) -> Path
     return path
 
 
+def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
+    """A trajectory table's columns as numpy arrays (strings as object arrays)."""
+    return {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
+
+
+def rows_of(columns: Mapping[str, np.ndarray], ego: str) -> dict[str, np.ndarray]:
+    """The rows of one ego (empty arrays when it has none)."""
+    mine = np.asarray(columns["ego"]) == ego
+    return {name: values[mine] for name, values in columns.items()}
+
+
 def write_json(data: Any, path: str | Path) -> Path:
     path = Path(path)
     atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n"))
@@ -56,7 +67,7 @@ TRAJECTORY_COLUMNS = (
     "lateral_offset", "v_desired", "leader", "gap", "leader_speed", "slope", "grade", "in_junction", "lane_change",
     "curve_limited",
 )
-_STRING_COLUMNS = {"ego", "edge", "lane", "leader"}
+STRING_COLUMNS = {"ego", "edge", "lane", "leader"}
 _BOOL_COLUMNS = {"in_junction", "lane_change", "curve_limited"}
 _INT_COLUMNS = {"gear"}
 
@@ -79,7 +90,7 @@ class Recorder:
         arrays = {}
         for name in TRAJECTORY_COLUMNS:
             values = cols[name]
-            if name in _STRING_COLUMNS:
+            if name in STRING_COLUMNS:
                 arrays[name] = pa.array(values, type=pa.string())
             elif name in _BOOL_COLUMNS:
                 arrays[name] = pa.array(values, type=pa.bool_())

@@ -26,9 +26,9 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from vdm_traffic.errors import InputError
+from vdm_traffic.errors import InputError, one_line
 from vdm_traffic.metrics import run_metrics
-from vdm_traffic.recording import atomic_write
+from vdm_traffic.recording import atomic_write, rows_of, table_columns
 
 MODES = ("kinematic", "dynamic")
 MODE_COLOURS = {"kinematic": "tab:blue", "dynamic": "tab:orange"}
@@ -171,7 +171,8 @@ def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]])
 def write_metrics_tables(runs: Mapping[str, Path], out_dir: Path, stem: str = "metrics") -> tuple[Path, Path, str]:
     """out_dir/<stem>.csv and .md: one row per (ego, metric), one column per run label and, with
     exactly the labels kinematic and dynamic, the difference dynamic - kinematic. Invalid metrics
-    are "n/a" with their note (empty value in the CSV, the note in a note column), never 0.
+    are "n/a" with their note, never 0 (in the CSV: value "n/a", <label>_valid false, the note in
+    <label>_note).
     Returns the two paths and the Markdown table."""
     rows = metrics_comparison(runs)
     labels = list(runs)
@@ -235,15 +236,11 @@ def _read_trajectory(run_dir: Path) -> dict[str, dict[str, np.ndarray]]:
     try:
         table = pq.read_table(path)
     except Exception as err:  # noqa: BLE001 - any pyarrow failure means an unreadable file
-        raise InputError(f"{path}: cannot read trajectory: {' '.join(str(err).split())}") from None
-    cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
+        raise InputError(f"{path}: cannot read trajectory: {one_line(err)}") from None
+    cols = table_columns(table)
     if "ego" not in cols or "t" not in cols:
         raise InputError(f"{path}: not a vdm-traffic trajectory (no t/ego columns)")
-    out = {}
-    for ego in sorted(set(cols["ego"].tolist())):
-        mine = cols["ego"] == ego
-        out[ego] = {k: v[mine] for k, v in cols.items()}
-    return out
+    return {ego: rows_of(cols, ego) for ego in sorted(set(cols["ego"].tolist()))}
 
 
 def _colour(label: str, index: int) -> str:
@@ -504,7 +501,7 @@ def _read_results(path: Path) -> dict[str, list[Any]]:
     try:
         table = pq.read_table(path)
     except Exception as err:  # noqa: BLE001 - any pyarrow failure means an unreadable file
-        raise InputError(f"{path}: cannot read batch results: {' '.join(str(err).split())}") from None
+        raise InputError(f"{path}: cannot read batch results: {one_line(err)}") from None
     cols = table.to_pydict()
     if "status" not in cols or "run_id" not in cols:
         raise InputError(f"{path}: not a batch results table (needs run_id and status columns)")

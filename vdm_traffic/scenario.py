@@ -17,9 +17,8 @@ from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from vdm_traffic._toml import tomllib
 from vdm_traffic.driver.driver import DriverConfig
-from vdm_traffic.errors import InputError, describe_validation_error
+from vdm_traffic.errors import InputError, describe_validation_error, read_toml
 from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset, with_overrides
 
 
@@ -70,11 +69,11 @@ class EgoSpec(_Frozen):
     def _consistent(self) -> "EgoSpec":
         if self.preset is not None and self.params is not None:
             raise ValueError("give preset or params, not both")
-        inserted = self.route is not None or self.from_edge is not None or self.to_edge is not None
         if self.route is not None and (self.from_edge or self.to_edge):
             raise ValueError("give route or from_edge/to_edge, not both")
         if (self.from_edge is None) != (self.to_edge is None):
             raise ValueError("from_edge and to_edge go together")
+        inserted = self.inserted
         if inserted and self.depart is None:
             raise ValueError("an inserted ego needs depart")
         if not inserted and (self.depart is not None or self.vtype is not None):
@@ -244,13 +243,7 @@ def load_scenario(path: str | Path, duration: float | None = None, mode: str | N
     """Read and check a scenario file; `duration` and `mode` override the file's values, `patch`
     may change the raw TOML data before validation (batch runs: seed, vehicle, overrides)."""
     path = Path(path).resolve()
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"{path}: scenario file not found") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"{path}: not valid TOML: {err}") from None
+    raw = read_toml(path, "scenario file")
     if duration is not None:
         if not duration > 0:
             raise InputError(f"--duration must be > 0, got {duration}")

@@ -12,7 +12,7 @@ import math
 from collections import deque
 from typing import NamedTuple
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
@@ -20,6 +20,9 @@ from vdm_traffic.driver.path import LanePath
 from vdm_traffic.sumo.convert import front_from_cog
 from vdm_traffic.vehicle.backend import rate_limit
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
+
+
+COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3}  # the co-simulation's speed gains (manoeuvres use the class's)
 
 
 class DriverConfig(BaseModel):
@@ -42,8 +45,14 @@ class DriverConfig(BaseModel):
     lane_change_min_speed: float = Field(3.0, ge=0, description="no discretionary lane change below this speed, m/s")
     lane_change_cooldown: float = Field(3.0, ge=0, description="minimum time between lane changes, s")
     lane_change_confirm: float = Field(0.5, ge=0, description="a non-urgent lane-change wish must last this long, s")
-    longitudinal: LongitudinalGains = LongitudinalGains(kp=0.5, ki=0.3)
+    longitudinal: LongitudinalGains = LongitudinalGains(**COSIM_LONGITUDINAL)
     lateral: LateralGains = LateralGains()
+
+    @field_validator("longitudinal", mode="before")
+    @classmethod
+    def _keep_cosim_longitudinal(cls, value: object) -> object:
+        """Keys a scenario leaves out keep the co-simulation defaults, not LongitudinalGains' own."""
+        return {**COSIM_LONGITUDINAL, **value} if isinstance(value, dict) else value
 
 
 class LaneChange(NamedTuple):

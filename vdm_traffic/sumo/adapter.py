@@ -36,16 +36,15 @@ LCA_STAY, LCA_LEFT, LCA_RIGHT = 1, 2, 4
 LCA_BLOCKED = 512 | 1024 | 2048 | 4096 | 8192 | 16384  # blocked by leader/follower, overlapping, no space
 LCA_URGENT = 256
 LCA_STRATEGIC = 8
-INVALID = -2**30  # libsumo's "no value" for positions
 
 
 class SumoError(Exception):
     """SUMO refused or failed an operation during a run (mapping failure, unknown vehicle, ...)."""
 
 
-def sumo_binary(gui: bool = False) -> str:
-    """Path of the sumo / sumo-gui binary shipped by the eclipse-sumo wheel."""
-    return str(Path(_sumo_pkg.SUMO_HOME) / "bin" / ("sumo-gui" if gui else "sumo"))
+def sumo_binary(name: str = "sumo") -> str:
+    """Path of a SUMO program (sumo, sumo-gui, netconvert, ...) shipped by the eclipse-sumo wheel."""
+    return str(Path(_sumo_pkg.SUMO_HOME) / "bin" / name)
 
 
 def lane_change_wish(left: int, right: int) -> tuple[int, bool, bool]:
@@ -118,7 +117,7 @@ class Sumo:
             import traci  # the socket client, only for watching in sumo-gui
 
             self._sim: Any = traci
-            traci.start([sumo_binary(gui=True), *args, "--start", "--quit-on-end"], label=label)
+            traci.start([sumo_binary("sumo-gui"), *args, "--start", "--quit-on-end"], label=label)
         else:
             self._sim = libsumo
             try:
@@ -131,7 +130,6 @@ class Sumo:
         self._shapes: dict[str, tuple[tuple[float, float], ...]] = {}
         self._links: dict[str, tuple[tuple[str, str], ...]] = {}
         self._lane_edge: dict[str, str] = {}
-        self._lane_width: dict[str, float] = {}
         self._lane_count: dict[str, int] = {}
         self._lengths: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
@@ -172,20 +170,12 @@ class Sumo:
         return StepEvents(tuple(sim.getDepartedIDList()), tuple(sim.getArrivedIDList()),
                           tuple(sim.getStartingTeleportIDList()), tuple(collisions))
 
-    def vehicle_count(self) -> int:
-        return self._v.getIDCount()
-
     def vehicle_ids(self) -> tuple[str, ...]:
         return tuple(self._v.getIDList())
 
     def exists(self, veh: str) -> bool:
         return veh in self._v.getIDList()
 
-    def min_expected(self) -> int:
-        """Vehicles still to come or running (0 = the demand is exhausted)."""
-        return self._sim.simulation.getMinExpectedNumber()
-
-    # -- ego setup -----------------------------------------------------------------------
     def add_vehicle(self, veh: str, edges: Sequence[str], depart: float, type_id: str,
                     depart_lane: str = "best", depart_speed: str = "max") -> None:
         route_id = f"vdm_route_{veh}"
@@ -205,7 +195,7 @@ class Sumo:
             vt.setWidth(type_id, width)
             vt.setImperfection(type_id, 0.0)
             vt.setSpeedFactor(type_id, 1.0)
-            vt.setParameter(type_id, "speedDev", "0")
+            vt.setSpeedDeviation(type_id, 0.0)  # else each inserted ego draws its own speed factor
         return type_id
 
     def route_is_valid(self, veh: str) -> bool:
@@ -311,12 +301,6 @@ class Sumo:
         if edge is None:
             edge = self._lane_edge[lane] = self._lane.getEdgeID(lane)
         return edge
-
-    def lane_width(self, lane: str) -> float:
-        width = self._lane_width.get(lane)
-        if width is None:
-            width = self._lane_width[lane] = self._lane.getWidth(lane)
-        return width
 
     def edge_lane_count(self, edge: str) -> int:
         n = self._lane_count.get(edge)

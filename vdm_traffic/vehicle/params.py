@@ -14,7 +14,7 @@ from typing import Any, Literal, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from vdm_traffic.errors import InputError, describe_validation_error
+from vdm_traffic.errors import InputError, describe_validation_error, read_toml
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
@@ -163,22 +163,10 @@ def _validated(data: Mapping[str, Any], source: str) -> VehicleParams:
         raise InputError(describe_validation_error(source, err)) from None
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"{path}: not valid TOML: {err}") from None
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror}") from None
-
-
 def load_params(path: str | Path) -> VehicleParams:
     """Read and validate a vehicle parameter TOML file."""
     path = Path(path)
-    return _validated(_read_toml(path), str(path))
+    return _validated(read_toml(path, "parameter file"), str(path))
 
 
 def preset_names() -> list[str]:
