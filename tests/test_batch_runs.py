@@ -1,6 +1,6 @@
 """Batch runs on real libsumo: matrix, worker pool, resume, failures, determinism, Ray.
 
-(tests/test_batch.py is about the vehicle model's numpy batch, not this.)
+(tests/test_vehicle_batch.py is about the vehicle model's numpy batch, not this.)
 """
 
 from __future__ import annotations

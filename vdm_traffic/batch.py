@@ -242,6 +242,13 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
     return spec, runs
 
 
+FIRST_RUN_ALLOWANCE = 60.0  # s added to a worker's first run's timeout: spawn, imports, first SUMO start
+
+
+def _first_run_allowance(slot: dict) -> float:
+    return FIRST_RUN_ALLOWANCE if slot["count"] == 1 else 0.0
+
+
 # -- one run (in a worker) -----------------------------------------------------------------------
 def _scalar(v: Any) -> Any:
     if v is None or isinstance(v, (bool, int, str)):
@@ -494,7 +501,7 @@ class _ProcessPool:
                     partial.mkdir(parents=True)
                     slot["count"] += 1
                     sent = time.perf_counter()  # a new worker's start-up (imports) is allowed on top
-                    slot.update(run=run, sent=sent, deadline=sent + run.timeout + (60.0 if slot["count"] == 1 else 0.0))
+                    slot.update(run=run, sent=sent, deadline=sent + run.timeout + _first_run_allowance(slot))
                     slot["conn"].send((run.task(), str(partial)))
             busy = [s for s in self.slots if s["run"] is not None]
             now = time.perf_counter()
@@ -610,7 +617,7 @@ class _RayPool:
             busy = [s for s in self.slots if s["run"] is not None]
             now = time.perf_counter()
             # the first run of an actor includes its start-up: allow it on top of the run's limit
-            deadline = min(s["sent"] + s["run"].timeout + (60.0 if s["count"] == 1 else 0.0) for s in busy)
+            deadline = min(s["sent"] + s["run"].timeout + _first_run_allowance(s) for s in busy)
             ready, _ = ray.wait([s["ref"] for s in busy], num_returns=1, timeout=max(0.0, deadline - now))
             for i, slot in enumerate(self.slots):
                 run = slot["run"]
@@ -636,7 +643,7 @@ class _RayPool:
                     _finalize(runs_dir, run.run_id)
                     slot.update(run=None, ref=None)
                     on_done(run, status, i, slot["count"], latency)
-                elif latency > run.timeout + (60.0 if slot["count"] == 1 else 0.0):
+                elif latency > run.timeout + _first_run_allowance(slot):
                     self._fail(i, runs_dir, on_done, f"timeout after {run.timeout:g} s")
 
     def _fail(self, i: int, runs_dir: Path, on_done: Callable, reason: str) -> None:

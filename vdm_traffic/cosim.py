@@ -52,8 +52,8 @@ JUNCTION_LANE_LENGTH = 10.0  # m: shorter normal lanes count as part of the junc
 
 
 def _in_junction(sumo: Sumo, lane: str) -> bool:
-    """On a junction-internal lane, or a connector lane shorter than JUNCTION_LANE_LENGTH between
-    two junctions (OSM-derived nets split junction clusters into such lanes)."""
+    """On a junction-internal lane, or a normal lane shorter than JUNCTION_LANE_LENGTH (OSM-derived
+    nets split junction clusters into such connector lanes)."""
     if lane.startswith(":"):
         return True
     return bool(lane) and sumo.lane_length(lane) < JUNCTION_LANE_LENGTH
