@@ -259,22 +259,19 @@ def _scalar(v: Any) -> Any:
 
 
 def _ego_metrics(run_dir: Path, summary: dict[str, Any]) -> tuple[dict[str, dict[str, Any]], str | None]:
-    """Per-ego metric values: vdm_traffic.metrics.run_metrics if present, else summary.json's
-    basic figures; end_reason, collisions and teleports from the summary in either case."""
+    """Per-ego metric values from run_metrics (if that fails: summary.json's figures, with a note);
+    end_reason, collisions and teleports from the summary in either case."""
+    from vdm_traffic.metrics import metrics_row, run_metrics
+
     egos = summary.get("egos", {})
     base_keys = ("end_reason", "collisions", "teleports")
     note = None
-    try:
-        from vdm_traffic.metrics import metrics_row, run_metrics
-    except ImportError:
-        run_metrics = None
     out: dict[str, dict[str, Any]] = {}
-    if run_metrics is not None:
-        try:
-            for ego, metrics in run_metrics(run_dir).items():
-                out[ego] = {k: _scalar(v) for k, v in metrics_row(metrics).items()}
-        except Exception as err:  # noqa: BLE001 - a metrics bug must not lose the run
-            note, out = f"run_metrics failed: {one_line(err)}", {}
+    try:
+        for ego, metrics in run_metrics(run_dir).items():
+            out[ego] = {k: _scalar(v) for k, v in metrics_row(metrics).items()}
+    except Exception as err:  # noqa: BLE001 - a metrics bug must not lose the run
+        note, out = f"run_metrics failed: {one_line(err)}", {}
     for ego, s in egos.items():
         row = {k: _scalar(s.get(k)) for k in base_keys}
         if ego in out:
