@@ -59,24 +59,31 @@ def main() -> None:
     args = ap.parse_args()
 
     best: dict[str, float] = {}
+    steps: dict[str, int] = {}
     for _ in range(args.repeat):  # interleaved, best of n: the machine is shared
         for mode in ("kinematic", "dynamic"):
             r = run(SCENARIO, args.duration, mode)
-            best[mode] = min(best.get(mode, float("inf")), r["wall"])
-    print(f"highway_merge, {args.duration:.0f} s simulated, one ego: kinematic {best['kinematic']:.2f} s, "
-          f"dynamic {best['dynamic']:.2f} s, ratio dynamic/kinematic = {best['dynamic'] / best['kinematic']:.3f}")
+            best[mode], steps[mode] = min(best.get(mode, float("inf")), r["wall"]), r["steps"]
+    print(f"highway_merge, {args.duration:.0f} s simulated, one ego: kinematic {best['kinematic']:.2f} s "
+          f"({steps['kinematic']} steps), dynamic {best['dynamic']:.2f} s ({steps['dynamic']} steps), "
+          f"ratio dynamic/kinematic = {best['dynamic'] / best['kinematic']:.3f}")
 
     with tempfile.TemporaryDirectory() as tmp:
         per_ego = {}
         for n in (1, 20):
             scn = many_egos(Path(tmp), n)
-            walls = {}
+            walls, last = {}, {}
             for mode in ("kinematic", "dynamic"):
-                walls[mode] = min(run(scn, args.duration, mode)["wall"] for _ in range(args.repeat))
-            r = run(scn, args.duration, "dynamic")
-            per_ego[n] = (walls["dynamic"] - walls["kinematic"]) / max(r["ego_steps"], 1) * 1e6
-            print(f"{n:2d} dynamic egos: kinematic {walls['kinematic']:.2f} s, dynamic {walls['dynamic']:.2f} s, "
-                  f"{r['ego_steps']} ego-steps, extra cost {per_ego[n]:.0f} us per ego per step ({r['reasons']})")
+                results = [run(scn, args.duration, mode) for _ in range(args.repeat)]
+                walls[mode], last[mode] = min(r["wall"] for r in results), results[-1]
+            # a run ends when its egos arrive, and the dynamic egos' trips differ from SUMO's (lane
+            # changes take time): compare at equal step counts, the kinematic wall scaled to the dynamic run
+            kin, dyn = last["kinematic"], last["dynamic"]
+            kinematic_equal = walls["kinematic"] * dyn["steps"] / kin["steps"]
+            per_ego[n] = (walls["dynamic"] - kinematic_equal) / max(dyn["ego_steps"], 1) * 1e6
+            print(f"{n:2d} dynamic egos: kinematic {walls['kinematic']:.2f} s ({kin['steps']} steps), dynamic "
+                  f"{walls['dynamic']:.2f} s ({dyn['steps']} steps, {dyn['ego_steps']} ego-steps), extra cost "
+                  f"{per_ego[n]:.0f} us per ego per step ({dyn['reasons']})")
 
 
 if __name__ == "__main__":
