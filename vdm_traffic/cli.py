@@ -139,6 +139,7 @@ def _one_line(summary: dict[str, Any], out: Path) -> str:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from vdm_traffic.cosim import CoSimulation
+    from vdm_traffic.recording import CLEAN_END_REASONS
     from vdm_traffic.scenario import load_scenario
 
     scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode)
@@ -157,7 +158,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         finally:
             close()
     print(_one_line(result.summary, out))
-    ok = all(m["end_reason"] in ("arrived", "duration") for m in result.summary["egos"].values())
+    ok = all(m["end_reason"] in CLEAN_END_REASONS for m in result.summary["egos"].values())
     return 0 if ok else 1
 
 

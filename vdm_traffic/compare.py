@@ -27,7 +27,7 @@ from typing import Any
 
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
 from vdm_traffic.errors import InputError, check_out_dir
-from vdm_traffic.recording import write_json
+from vdm_traffic.recording import CLEAN_END_REASONS, write_json
 from vdm_traffic.report import MODES, write_compare_report
 
 TRAFFIC_FCD = "traffic_fcd.xml"
@@ -49,7 +49,7 @@ class CompareResult:
     @property
     def ok(self) -> bool:
         """Both runs finished without a failure and every ego arrived or ran to the end."""
-        return all(s.get("failure") is None and all(e.get("end_reason") in ("arrived", "duration")
+        return all(s.get("failure") is None and all(e.get("end_reason") in CLEAN_END_REASONS
                                                     for e in (s.get("egos") or {}).values())
                    for s in self.summaries.values())
 

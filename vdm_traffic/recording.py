@@ -61,6 +61,7 @@ def write_json(data: Any, path: str | Path) -> Path:
     return path
 
 
+CLEAN_END_REASONS = ("arrived", "duration")  # summary.json end_reason of an ego whose run went as planned
 TRAJECTORY_COLUMNS = (
     "t", "ego", "x", "y", "z", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "throttle", "brake", "steer", "delta",
     "gear", "rpm", "f_drive", "f_brake", "f_aero", "f_roll", "f_grade", "f_yf", "f_yr", "edge", "lane", "lane_pos",
