@@ -20,10 +20,11 @@ from vdm_traffic.vehicle.dynamics import derivatives
 from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP, step
 from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState
 from vdm_traffic.errors import InputError
+from vdm_traffic.recording import motion_values
+from vdm_traffic.schema import MANEUVER_COLUMNS
 
 KMH = 1.0 / 3.6
-COLUMNS = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "throttle", "brake", "steer", "delta",
-           "gear", "rpm", "f_drive", "f_brake", "f_aero", "f_roll", "f_grade", "f_yf", "f_yr")
+COLUMNS = MANEUVER_COLUMNS
 
 # controller(t, state) -> Controls; a manoeuvre's driver, may keep its own state
 Controller = Callable[[float, VehicleState], Controls]
@@ -60,9 +61,7 @@ def simulate(
     rows: list[tuple] = []
 
     def record(t: float, s: VehicleState, c: Controls, f: Forces) -> None:
-        rows.append((t, s.x, s.y, s.yaw, s.vx, s.vy, s.yaw_rate, f.ax, f.ay, c.throttle, c.brake, c.steer,
-                     c.steer * mp.max_steer, s.gear + 1, f.engine_rpm, f.drive, f.brake, f.aero, f.roll, f.grade,
-                     f.lateral_front, f.lateral_rear))
+        rows.append((t, *motion_values(s, f, c, mp.max_steer)))
 
     controls = controller(0.0, state)
     record(0.0, state, controls, derivatives(state, controls, mp, road)[1])

@@ -1,4 +1,4 @@
-"""Metrics of one ego's recording (columns of `recording.TRAJECTORY_COLUMNS`).
+"""Metrics of one ego's recording (columns of `schema.TRAJECTORY`).
 
 A metric that cannot be computed is None (never a made-up 0). `ego_metrics` / `run_metrics` give
 the full set as `Metric`s (name, value, unit, validity, note), the set summary.json carries per
@@ -15,7 +15,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from vdm_traffic.recording import STRING_COLUMNS
+from vdm_traffic.schema import STRING_COLUMNS
 
 SETTLE_TIME = 2.0  # s after departure excluded from tracking metrics (initial transient)
 SATURATED = 0.99  # pedal (or steer) position treated as "the vehicle cannot follow"
@@ -344,7 +344,8 @@ def run_metrics(run_dir: Path) -> dict[str, dict[str, Metric]]:
     import pyarrow.parquet as pq
 
     from vdm_traffic.errors import InputError, one_line
-    from vdm_traffic.recording import TRAJECTORY_COLUMNS, rows_of, table_columns
+    from vdm_traffic.recording import rows_of, table_columns
+    from vdm_traffic.schema import TRAJECTORY_COLUMNS
 
     run_dir = Path(run_dir)
     traj_path, summary_path, log_path = run_dir / "trajectory.parquet", run_dir / "summary.json", run_dir / "sumo.log"

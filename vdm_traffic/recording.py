@@ -6,12 +6,20 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
+
+from vdm_traffic.schema import (TRAJECTORY, TRAJECTORY_COLUMNS, STRING_COLUMNS, Column, MotionValues,  # noqa: F401
+                                TrajectoryRow, arrow_schema)
+from vdm_traffic.vehicle.state import Controls, Forces, VehicleState
+
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 def atomic_write(path: Path, write) -> None:
@@ -20,6 +28,7 @@ def atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes it 0600: results are readable like any other tool's output
     try:
         write(Path(tmp))
         os.replace(tmp, path)
@@ -62,57 +71,47 @@ def write_json(data: Any, path: str | Path) -> Path:
 
 
 CLEAN_END_REASONS = ("arrived", "duration")  # summary.json end_reason of an ego whose run went as planned
-TRAJECTORY_COLUMNS = (
-    "t", "ego", "x", "y", "z", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "throttle", "brake", "steer", "delta",
-    "gear", "rpm", "f_drive", "f_brake", "f_aero", "f_roll", "f_grade", "f_yf", "f_yr", "edge", "lane", "lane_pos",
-    "lateral_offset", "v_desired", "leader", "gap", "leader_speed", "slope", "grade", "in_junction", "lane_change",
-    "curve_limited",
-)
-STRING_COLUMNS = {"ego", "edge", "lane", "leader"}
-_BOOL_COLUMNS = {"in_junction", "lane_change", "curve_limited"}
-_INT_COLUMNS = {"gear"}
+
+
+def motion_values(state: VehicleState, forces: Forces, controls: Controls, max_steer: float) -> MotionValues:
+    """The model's part of a row (schema.MOTION) from its state, forces and controls."""
+    s, f, c = state, forces, controls
+    return MotionValues(x=s.x, y=s.y, yaw=s.yaw, vx=s.vx, vy=s.vy, yaw_rate=s.yaw_rate, ax=f.ax, ay=f.ay,
+                        throttle=c.throttle, brake=c.brake, steer=c.steer, delta=c.steer * max_steer,
+                        gear=s.gear + 1, rpm=f.engine_rpm, f_drive=f.drive, f_brake=f.brake, f_aero=f.aero,
+                        f_roll=f.roll, f_grade=f.grade, f_yf=f.lateral_front, f_yr=f.lateral_rear)
 
 
 class Recorder:
-    """Per-step rows of all egos, column-wise; written as Parquet (SI units, radians)."""
+    """Per-step rows (`schema.TrajectoryRow`) of all egos; a table typed by the schema."""
 
     def __init__(self) -> None:
-        self.rows: list[tuple] = []
+        self.rows: list[TrajectoryRow] = []
 
-    def add(self, row: tuple) -> None:
+    def add(self, row: TrajectoryRow) -> None:
         self.rows.append(row)
 
-    def columns(self) -> dict[str, list]:
-        cols = list(zip(*self.rows)) if self.rows else [[] for _ in TRAJECTORY_COLUMNS]
-        return dict(zip(TRAJECTORY_COLUMNS, (list(c) for c in cols)))
-
     def table(self) -> pa.Table:
-        cols = self.columns()
-        arrays = {}
-        for name in TRAJECTORY_COLUMNS:
-            values = cols[name]
-            if name in STRING_COLUMNS:
-                arrays[name] = pa.array(values, type=pa.string())
-            elif name in _BOOL_COLUMNS:
-                arrays[name] = pa.array(values, type=pa.bool_())
-            elif name in _INT_COLUMNS:
-                arrays[name] = pa.array(values, type=pa.int32())
-            else:
-                arrays[name] = pa.array(values, type=pa.float64())
-        return pa.table(arrays)
+        return rows_table(self.rows, TRAJECTORY)
 
 
-def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float]) -> Path:
+def rows_table(rows: Sequence[tuple], columns: tuple[Column, ...]) -> pa.Table:
+    """Rows (tuples in the order of `columns`) as an Arrow table with the schema's types and units."""
+    values = list(zip(*rows)) if rows else [() for _ in columns]
+    return pa.Table.from_arrays([pa.array(list(v), type=c.type) for v, c in zip(values, columns)],
+                                schema=arrow_schema(columns))
+
+
+def write_fcd(path: str | Path, rows: Sequence[TrajectoryRow], cog_to_front: dict[str, float]) -> Path:
     """The egos' trajectories in SUMO's FCD format (front-bumper positions, SUMO angles), for sumolib and sumo-gui."""
     import math
     from xml.sax.saxutils import quoteattr
 
     from vdm_traffic.sumo.convert import front_from_cog, sumo_angle
 
-    idx = {name: i for i, name in enumerate(TRAJECTORY_COLUMNS)}
-    by_time: dict[float, list[tuple]] = {}
+    by_time: dict[float, list[TrajectoryRow]] = {}
     for row in rows:
-        by_time.setdefault(row[idx["t"]], []).append(row)
+        by_time.setdefault(row.t, []).append(row)
 
     def write(tmp: Path) -> None:
         with open(tmp, "w") as fh:
@@ -120,14 +119,13 @@ def write_fcd(path: str | Path, rows: list[tuple], cog_to_front: dict[str, float
             for t in sorted(by_time):
                 fh.write(f'    <timestep time="{t:.2f}">\n')
                 for r in by_time[t]:
-                    ego, yaw = r[idx["ego"]], r[idx["yaw"]]
-                    x, y = front_from_cog(r[idx["x"]], r[idx["y"]], yaw, cog_to_front[ego])
-                    speed = math.hypot(r[idx["vx"]], r[idx["vy"]])
-                    pos = r[idx["lane_pos"]]
-                    fh.write(f'        <vehicle id={quoteattr(ego)} x="{x:.2f}" y="{y:.2f}" z="{r[idx["z"]]:.2f}" '
-                             f'angle="{sumo_angle(yaw):.2f}" type="vdm_ego" speed="{speed:.2f}" '
-                             f'pos="{0.0 if pos != pos else pos:.2f}" lane={quoteattr(r[idx["lane"]])} '
-                             f'slope="{math.degrees(r[idx["slope"]]):.2f}"/>\n')
+                    x, y = front_from_cog(r.x, r.y, r.yaw, cog_to_front[r.ego])
+                    speed = math.hypot(r.vx, r.vy)
+                    pos = r.lane_pos
+                    fh.write(f'        <vehicle id={quoteattr(r.ego)} x="{x:.2f}" y="{y:.2f}" z="{r.z:.2f}" '
+                             f'angle="{sumo_angle(r.yaw):.2f}" type="vdm_ego" speed="{speed:.2f}" '
+                             f'pos="{0.0 if pos != pos else pos:.2f}" lane={quoteattr(r.lane)} '
+                             f'slope="{math.degrees(r.slope):.2f}"/>\n')
                 fh.write("    </timestep>\n")
             fh.write("</fcd-export>\n")
 

@@ -1,4 +1,4 @@
-"""The only module that talks to SUMO (libsumo in-process, or the socket TraCI client for sumo-gui).
+"""The only module that talks to SUMO (libsumo in-process, or the socket TraCI client: sumo-gui, users' loops).
 
 Everything SUMO-specific stays here: camelCase calls, degrees, SUMO's angle convention,
 the keepRoute bits, lane-change state bits, caching of the (static) network geometry.
@@ -26,6 +26,9 @@ os.environ.setdefault("LIBSUMO_AS_TRACI", "quiet")  # libsumo's import-time pyar
 
 import libsumo  # noqa: E402
 import sumo as _sumo_pkg  # noqa: E402
+import traci  # noqa: E402  (the socket client: sumo-gui, users' own traci loops)
+import traci.connection  # noqa: E402
+from traci.step import StepListener  # noqa: E402,F401  (libsumo and traci share this base class)
 
 from vdm_traffic.sumo.convert import sumo_angle, yaw_from_sumo_angle  # noqa: E402
 
@@ -36,6 +39,7 @@ LCA_STAY, LCA_LEFT, LCA_RIGHT = 1, 2, 4
 LCA_BLOCKED = 512 | 1024 | 2048 | 4096 | 8192 | 16384  # blocked by leader/follower, overlapping, no space
 LCA_URGENT = 256
 LCA_STRATEGIC = 8
+JUNCTION_LANE_LENGTH = 10.0  # m: shorter normal lanes count as part of the junction around them
 
 
 class SumoError(Exception):
@@ -102,6 +106,15 @@ class Collision(NamedTuple):
     lane: str
 
 
+class Handover(NamedTuple):
+    """A vehicle's SUMO settings before the plug-in took control (restored on release)."""
+
+    speed_mode: int
+    lane_change_mode: int
+    length: float  # m
+    width: float  # m
+
+
 class StepEvents(NamedTuple):
     departed: tuple[str, ...]
     arrived: tuple[str, ...]
@@ -109,31 +122,38 @@ class StepEvents(NamedTuple):
     collisions: tuple[Collision, ...]
 
 
+TRACI_ERRORS = (libsumo.TraCIException, traci.connection.TraCIException)  # per-call errors of either client
+
+
+def start_sumo(args: Sequence[str], gui: bool = False, label: str = "vdm") -> "Sumo":
+    """Start SUMO with the command-line arguments for `sumo` (without the binary): libsumo in this
+    process, or sumo-gui through the socket TraCI client."""
+    if gui:
+        traci.start([sumo_binary("sumo-gui"), *args, "--start", "--quit-on-end"], label=label)
+        return Sumo(traci.getConnection(label), owned=True)
+    try:
+        libsumo.start([sumo_binary(), *args])
+    except libsumo.TraCIException as err:
+        raise SumoError(f"SUMO did not start: {err}") from None
+    return Sumo(libsumo, owned=True)
+
+
 class Sumo:
-    """One SUMO simulation. Start it with the command-line arguments for `sumo` (without the binary)."""
+    """One running SUMO, through whichever TraCI API it was started with: the libsumo module, the
+    traci module (its current connection) or a `traci.Connection`. `owned`: close() closes SUMO."""
 
-    def __init__(self, args: Sequence[str], gui: bool = False, label: str = "vdm") -> None:
-        if gui:
-            import traci  # the socket client, only for watching in sumo-gui
-
-            self._sim: Any = traci
-            traci.start([sumo_binary("sumo-gui"), *args, "--start", "--quit-on-end"], label=label)
-        else:
-            self._sim = libsumo
-            try:
-                libsumo.start([sumo_binary(), *args])
-            except libsumo.TraCIException as err:
-                raise SumoError(f"SUMO did not start: {err}") from None
-        self._v = self._sim.vehicle
-        self._lane = self._sim.lane
-        self._error = self._sim.TraCIException
+    def __init__(self, sim: Any, owned: bool = False) -> None:
+        self._sim = sim
+        self._v = sim.vehicle
+        self._lane = sim.lane
+        self._error = TRACI_ERRORS
         self._shapes: dict[str, tuple[tuple[float, float], ...]] = {}
         self._links: dict[str, tuple[tuple[str, str], ...]] = {}
         self._lane_edge: dict[str, str] = {}
         self._lane_count: dict[str, int] = {}
         self._lengths: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
-        self._open = True
+        self._open = owned
 
     # -- lifecycle -----------------------------------------------------------------------
     def close(self) -> None:
@@ -154,13 +174,16 @@ class Sumo:
     def time(self) -> float:
         return self._sim.simulation.getTime()
 
-    def step(self) -> StepEvents:
-        """Advance one step; report who departed, arrived, started a teleport, and new collisions."""
-        sim = self._sim.simulation
+    def step(self) -> None:
+        """Advance one step (the step listeners run at its end)."""
         try:
             self._sim.simulationStep()
         except self._error as err:
             raise SumoError(f"SUMO step failed: {err}") from None
+
+    def events(self) -> StepEvents:
+        """Who departed, arrived and started a teleport in the step just run, and its new collisions."""
+        sim = self._sim.simulation
         collisions = []
         for c in sim.getCollisions():  # SUMO repeats a collision record every step: report it once
             key = (c.collider, c.victim)
@@ -169,6 +192,22 @@ class Sumo:
                 collisions.append(Collision(c.collider, c.victim, c.type, c.lane))
         return StepEvents(tuple(sim.getDepartedIDList()), tuple(sim.getArrivedIDList()),
                           tuple(sim.getStartingTeleportIDList()), tuple(collisions))
+
+    def step_length(self) -> float:
+        return float(self._sim.simulation.getDeltaT())
+
+    def option(self, name: str) -> str:
+        """A SUMO option's value as SUMO prints it ('' when SUMO does not know it)."""
+        try:
+            return str(self._sim.simulation.getOption(name))
+        except self._error:
+            return ""
+
+    def add_listener(self, listener: StepListener) -> int:
+        return self._sim.addStepListener(listener)
+
+    def remove_listener(self, listener_id: int) -> None:
+        self._sim.removeStepListener(listener_id)
 
     def vehicle_ids(self) -> tuple[str, ...]:
         return tuple(self._v.getIDList())
@@ -201,12 +240,28 @@ class Sumo:
     def route_is_valid(self, veh: str) -> bool:
         return bool(self._v.isRouteValid(veh))
 
-    def take_control(self, veh: str, length: float, width: float) -> None:
-        """SUMO keeps computing the ego's intention but no longer moves it or changes its lane."""
-        self._v.setLength(veh, length)
-        self._v.setWidth(veh, width)
-        self._v.setSpeedMode(veh, SPEED_MODE_CAR_FOLLOWING)
-        self._v.setLaneChangeMode(veh, LANE_CHANGE_MODE_WISH_ONLY)
+    def take_control(self, veh: str, length: float, width: float) -> "Handover":
+        """SUMO keeps computing the vehicle's intention but no longer moves it or changes its lane.
+        Returns what `release` restores."""
+        v = self._v
+        before = Handover(v.getSpeedMode(veh), v.getLaneChangeMode(veh), v.getLength(veh), v.getWidth(veh))
+        v.setLength(veh, length)
+        v.setWidth(veh, width)
+        v.setSpeedMode(veh, SPEED_MODE_CAR_FOLLOWING)
+        v.setLaneChangeMode(veh, LANE_CHANGE_MODE_WISH_ONLY)
+        return before
+
+    def release(self, veh: str, before: "Handover") -> None:
+        """SUMO drives the vehicle again, with the settings it had before `take_control`."""
+        v = self._v
+        try:
+            v.setSpeed(veh, -1.0)
+            v.setSpeedMode(veh, before.speed_mode)
+            v.setLaneChangeMode(veh, before.lane_change_mode)
+            v.setLength(veh, before.length)
+            v.setWidth(veh, before.width)
+        except self._error as err:
+            raise SumoError(f"cannot hand {veh!r} back to SUMO: {err}") from None
 
     # -- per-step reads --------------------------------------------------------------------
     def read(self, veh: str, leader_range: float = 250.0, motion: bool = True) -> EgoReading:
@@ -307,6 +362,13 @@ class Sumo:
         if n is None:
             n = self._lane_count[edge] = self._sim.edge.getLaneNumber(edge)
         return n
+
+    def in_junction(self, lane: str) -> bool:
+        """On a junction-internal lane, or a normal lane shorter than JUNCTION_LANE_LENGTH (OSM-derived
+        nets split junction clusters into such connector lanes)."""
+        if lane.startswith(":"):
+            return True
+        return bool(lane) and self.lane_length(lane) < JUNCTION_LANE_LENGTH
 
     def version(self) -> str:
         return str(self._sim.getVersion()[1])
