@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -40,14 +39,18 @@ def test_removed_ego_is_detected(tmp_path):
     code = """
 import sys
 from pathlib import Path
-import vdm_traffic.cosim as C
 from vdm_traffic.scenario import load_scenario
-class RemoveAt45(C.CoSimulation):
-    def _after_step(self, sumo, ev):
-        super()._after_step(sumo, ev)
-        if abs(sumo.time - 45.0) < 1e-6:
-            sumo.remove("ego")   # someone else removes the ego
-res = RemoveAt45(load_scenario(sys.argv[1]), Path(sys.argv[2])).run()
+from vdm_traffic.simulation import Simulation
+from vdm_traffic.sumo.adapter import StepListener
+sim = Simulation(load_scenario(sys.argv[1]), Path(sys.argv[2]))
+sim.start()
+class RemoveAt45(StepListener):
+    def step(self, t=0):
+        if abs(sim.sumo.time - 45.0) < 1e-6:
+            sim.sumo.remove("ego")   # someone else removes the ego (after the plug-in's row at 45 s)
+        return True
+sim.sumo.add_listener(RemoveAt45())
+res = sim.run()
 print(res.summary["egos"]["ego"]["end_reason"])
 """
     proc = subprocess.run([sys.executable, "-c", code, str(SHIPPED / "roundabout" / "scenario.toml"),
@@ -55,7 +58,7 @@ print(res.summary["egos"]["ego"]["end_reason"])
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip().splitlines()[-1] == "removed"
     rows = trajectory(tmp_path / "out", "ego")
-    assert rows["t"][-1] == pytest.approx(44.9)  # the last row before the removal
+    assert rows["t"][-1] == pytest.approx(45.0)  # the last row before the removal
 
 
 def test_sumo_error_ends_cleanly_with_reason(tmp_path):
@@ -70,46 +73,64 @@ def test_sumo_error_ends_cleanly_with_reason(tmp_path):
     assert (out / "trajectory.parquet").exists()
 
 
-def test_ctrl_c_keeps_what_was_recorded(tmp_path):
-    """Ctrl-C in the middle of a run (delivered deterministically at t = 100 s simulated)."""
-    out = tmp_path / "out"
-    code = """
-import sys
-import vdm_traffic.cosim as C
+# a real signal at a known point: the run sends it to itself there (no sleeps, no races)
+_SIGNAL_AT = """
+import os, sys
+import vdm_traffic.outputs as O
+import vdm_traffic.plugin as P
 from vdm_traffic.cli import main
-step = C.CoSimulation._after_step
-def interrupted(self, sumo, ev):
-    step(self, sumo, ev)
-    if abs(sumo.time - 100.0) < 1e-6:
-        raise KeyboardInterrupt
-C.CoSimulation._after_step = interrupted
+where, signum = sys.argv.pop(1), int(sys.argv.pop(1))
+if where == "run":
+    step = P.DynamicVehicles.step
+    def signalled(self, t=0.0):
+        step(self, t)
+        if abs(self.sumo.time - 100.0) < 1e-6:
+            os.kill(os.getpid(), signum)
+        return True
+    P.DynamicVehicles.step = signalled
+else:  # while the outputs are written
+    write_table = O.write_table
+    def signalled_write(*args, **kwargs):
+        os.kill(os.getpid(), signum)
+        return write_table(*args, **kwargs)
+    O.write_table = signalled_write
 sys.exit(main(sys.argv[1:]))
 """
-    proc = subprocess.run([sys.executable, "-c", code, "run", str(SHIPPED / "highway_merge" / "scenario.toml"),
-                           "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert proc.returncode == 130, proc.stderr[-2000:]
-    assert "Traceback" not in proc.stderr and "interrupted" in proc.stderr
+
+
+def _signalled_run(tmp_path, where, signum):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", _SIGNAL_AT, where, str(int(signum)), "run",
+                           str(SHIPPED / "highway_merge" / "scenario.toml"), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+    return proc.returncode, proc.stderr, out
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_during_the_run_keeps_what_was_recorded(tmp_path, signum, code):
+    """Ctrl-C or SIGTERM in the middle of a run (at t = 100 s simulated): exit 130/143, a summary
+    with failure "interrupted", the rows up to that moment."""
+    rc, err, out = _signalled_run(tmp_path, "run", signum)
+    assert rc == code, err[-2000:]
+    assert "Traceback" not in err and "interrupted" in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["failure"] == "interrupted"
     assert summary["egos"]["ego"]["end_reason"] == "interrupted"
     rows = trajectory(out, "ego")
-    assert rows["t"][0] == pytest.approx(60.1) and rows["t"][-1] == pytest.approx(99.9)
+    assert rows["t"][0] == pytest.approx(60.1) and rows["t"][-1] == pytest.approx(100.0)
+    assert (out / "fcd.xml").exists()
 
 
-def test_real_sigint_is_handled(tmp_path):
-    """A real SIGINT from outside while SUMO is loading or running: exit 130, no traceback."""
-    out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "vdm_traffic.cli", "run",
-                             str(SHIPPED / "urban_grid" / "scenario.toml"), "--out", str(out), "--quiet",
-                             "--mode", "kinematic"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=ROOT)
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode in (0, 130), err  # 0 only if the run had already finished
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_while_writing_outputs_loses_nothing(tmp_path, signum, code):
+    """A signal while the outputs are written waits for them: complete files, then exit 130/143."""
+    rc, err, out = _signalled_run(tmp_path, "write", signum)
+    assert rc == code, err[-2000:]
     assert "Traceback" not in err
-    if proc.returncode == 130:
-        assert json.loads((out / "summary.json").read_text())["failure"] == "interrupted"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["egos"]["ego"]["end_reason"] == "arrived"  # the run itself had finished
+    assert trajectory(out, "ego")["t"].size == summary["egos"]["ego"]["rows"] > 100
+    assert not list(out.glob(".*.tmp"))
 
 
 def test_several_egos_batch_and_single_integration_agree(tmp_path):
@@ -134,10 +155,10 @@ preset = "electric-sedan"
     code = """
 import sys
 from pathlib import Path
-import vdm_traffic.cosim as C
-from vdm_traffic.scenario import load_scenario
-C.BATCH_MIN_EGOS = int(sys.argv[3])
-C.CoSimulation(load_scenario(sys.argv[1]), Path(sys.argv[2])).run()
+import vdm_traffic.plugin as P
+from vdm_traffic.simulation import Simulation
+P.BATCH_MIN_EGOS = int(sys.argv[3])
+Simulation(sys.argv[1], Path(sys.argv[2])).run()
 """
     for name, threshold in (("single", "40"), ("batch", "2")):
         proc = subprocess.run([sys.executable, "-c", code, str(f), str(tmp_path / name), threshold],
@@ -157,8 +178,8 @@ def test_inserted_egos_have_no_random_speed_factor():
     """An inserted ego's type has no speed deviation: SUMO's intention for it is the lane's limit."""
     code = f"""
 import libsumo
-from vdm_traffic.sumo.adapter import Sumo
-sumo = Sumo(["-c", "{SHIPPED / 'highway_merge' / 'highway_merge.sumocfg'}", "--no-step-log", "--seed", "7"])
+from vdm_traffic.sumo.adapter import start_sumo
+sumo = start_sumo(["-c", "{SHIPPED / 'highway_merge' / 'highway_merge.sumocfg'}", "--no-step-log", "--seed", "7"])
 vtype = sumo.ego_type("vdm_ego_type", 4.7, 1.85)
 for i in range(3):
     sumo.add_vehicle(f"e{{i}}", ["hw_in", "hw_merge", "hw_out"], 1.0 + i, vtype)

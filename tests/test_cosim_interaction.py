@@ -25,17 +25,20 @@ def _sumo_speeds(scenario, out, watch, until):
 import json, sys
 from pathlib import Path
 from vdm_traffic.scenario import load_scenario
-from vdm_traffic.cosim import CoSimulation
-import vdm_traffic.cosim as C
+from vdm_traffic.simulation import Simulation
+from vdm_traffic.sumo.adapter import StepListener
 seen = {{}}
-class Watch(C.CoSimulation):
-    def _after_step(self, sumo, ev):
-        super()._after_step(sumo, ev)
+sim = Simulation(load_scenario(sys.argv[1], duration={until}), Path(sys.argv[2]))
+sim.start()
+class Watch(StepListener):  # a user's listener after the plug-in's: SUMO's view once the egos have moved
+    def step(self, t=0):
         for vid in {watch!r}:
-            if vid in sumo.vehicle_ids():
-                r = sumo.read(vid)
-                seen.setdefault(vid, []).append((sumo.time, r.speed, r.lane, r.lane_pos, r.x_front, r.y_front))
-Watch(load_scenario(sys.argv[1], duration={until}), Path(sys.argv[2])).run()
+            if vid in sim.sumo.vehicle_ids():
+                r = sim.sumo.read(vid)
+                seen.setdefault(vid, []).append((sim.sumo.time, r.speed, r.lane, r.lane_pos, r.x_front, r.y_front))
+        return True
+sim.sumo.add_listener(Watch())
+sim.run()
 print(json.dumps(seen))
 """
     proc = subprocess.run([sys.executable, "-c", code, str(scenario), str(out)], capture_output=True, text=True,

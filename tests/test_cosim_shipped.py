@@ -159,17 +159,12 @@ def test_gui_without_display_is_a_clean_error(tmp_path, monkeypatch):
     assert not (tmp_path / "o").exists()
 
 
-def test_edge_bank_and_friction_reach_the_vehicle_model(tmp_path):
+def test_edge_bank_and_friction_reach_the_vehicle_model():
     """[road] bank/friction per edge become the Road the model integrates with on that edge."""
-    from vdm_traffic.cosim import CoSimulation, EgoRun
-    from vdm_traffic.scenario import load_scenario
-    f = tmp_path / "s.toml"
-    f.write_text((SHIPPED / "hilly_rural" / "scenario.toml").read_text().replace(
-        'config = "hilly_rural.sumocfg"', f'config = "{SHIPPED / "hilly_rural" / "hilly_rural.sumocfg"}"')
-        + '\n[road]\nbank = { fwd_climb = 0.04 }\nfriction = { fwd_descent = 0.35 }\n')
-    sim = CoSimulation(load_scenario(f), tmp_path / "out")
-    run: EgoRun = sim.runs[0]
-    run.grade = 0.05
-    assert sim._road(run, "fwd_climb") == (0.05, 0.04, 0.0)
-    assert sim._road(run, "fwd_descent") == (0.05, 0.0, 0.35)
-    assert sim._road(run, ":junction_0") == (0.05, 0.0, 0.0)
+    from vdm_traffic.agents import RoadConditions
+    from vdm_traffic.scenario import RoadSection
+    section = RoadSection.model_validate({"bank": {"fwd_climb": 0.04}, "friction": {"fwd_descent": 0.35}})
+    road = RoadConditions.of(section.bank, section.friction, section.grade_filter_time, section.max_grade, 0.1)
+    assert road.road(0.05, "fwd_climb") == (0.05, 0.04, 0.0)
+    assert road.road(0.05, "fwd_descent") == (0.05, 0.0, 0.35)
+    assert road.road(0.05, ":junction_0") == (0.05, 0.0, 0.0)

@@ -127,38 +127,41 @@ def test_rate_limit_moves_at_most_the_allowed_change():
     assert rate_limit(0.5, 0.55, 0.2) == pytest.approx(0.55)
 
 
-@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
-def test_grade_is_clamped_and_filtered_in_both_modes(tmp_path, mode):
+def test_grade_is_clamped_and_filtered():
     """Both modes see (and record) the same grade: SUMO's slope clamped, then low-pass filtered."""
-    from vdm_traffic.cosim import CoSimulation
-    from vdm_traffic.scenario import load_scenario
-    from cosim_helpers import SHIPPED
-    scn = load_scenario(SHIPPED / "hilly_rural" / "scenario.toml", mode=mode)
-    sim = CoSimulation(scn, tmp_path / "out")
-    run = sim.runs[0]
-    run.grade = 0.0
-    gain, limit = sim._grade_gain, scn.spec.road.max_grade
-    assert 0.0 < gain < 1.0
-    sim._update_grade(run, 0.5 * limit)
-    assert run.grade == pytest.approx(gain * 0.5 * limit)
-    sim._update_grade(run, 10.0)  # a spike of noisy elevation data: clamped first
-    assert run.grade == pytest.approx(gain * 0.5 * limit + gain * (limit - gain * 0.5 * limit))
+    from vdm_traffic.agents import RoadConditions
+    limit = 0.35
+    road = RoadConditions.of({}, {}, 0.5, limit, 0.1)
+    gain = road.grade_gain
+    assert gain == pytest.approx(0.2)
+    g = road.filtered(0.0, 0.5 * limit)
+    assert g == pytest.approx(gain * 0.5 * limit)
+    g2 = road.filtered(g, 10.0)  # a spike of noisy elevation data: clamped first
+    assert g2 == pytest.approx(g + gain * (limit - g))
+    assert RoadConditions.of({}, {}, 0.0, limit, 0.1).grade_gain == 1.0  # no filter
 
 
-def test_kinematic_rows_record_the_filtered_grade(tmp_path, sedan_mp):
-    from vdm_traffic.cosim import CoSimulation
-    from vdm_traffic.scenario import load_scenario
+def test_kinematic_rows_record_the_filtered_grade(sedan_mp):
+    """SUMO drives: the row's grade force uses the filtered grade, like the dynamic ego's."""
+    from vdm_traffic.agents import RoadConditions, SumoDrivenEgo
     from vdm_traffic.sumo.adapter import EgoReading
-    from cosim_helpers import SHIPPED
-    sim = CoSimulation(load_scenario(SHIPPED / "hilly_rural" / "scenario.toml", mode="kinematic"), tmp_path / "o")
-    run = sim.runs[0]
-    run.grade = 0.0
-    reading = EgoReading(0.0, 0.0, 0.0, 0.0, 15.0, 0.0, "e_0", 0, "e", 10.0, 0.0, 0.2, 15.0, "", math.nan,
-                         math.nan, 0, False, False, 0)
-    row = sim._kinematic_row(run, reading)
-    assert run.grade == pytest.approx(sim._grade_gain * 0.2)  # filtered like the dynamic ego's, not the raw slope
-    f_grade = row[19]
-    assert f_grade == pytest.approx(run.mp.mass * 9.80665 * math.sin(run.grade))
+    from vdm_traffic.vehicle.params import load_preset
+
+    class Net:
+        def in_junction(self, lane):
+            return False
+
+    road = RoadConditions.of({}, {}, 0.5, 0.35, 0.1)
+    agent = SumoDrivenEgo("ego", load_preset("midsize-sedan"), road, 0.1)
+    agent.prev_yaw = None
+    agent.reading = EgoReading(0.0, 0.0, 0.0, 0.0, 15.0, 0.0, "e_0", 0, "e", 10.0, 0.0, 0.2, 15.0, "", math.nan,
+                               math.nan, 0, False, False, 0)
+    agent.grade = road.filtered(0.0, agent.reading.slope)
+    row = agent.row(Net(), 1.0)
+    assert row.grade == pytest.approx(road.grade_gain * 0.2)  # filtered, not the raw slope
+    assert row.slope == 0.2
+    assert row.f_grade == pytest.approx(agent.mp.mass * 9.80665 * math.sin(row.grade))
+    assert row.ego == "ego" and row.t == 1.0 and row.vx == 15.0
 
 
 def test_partial_longitudinal_table_keeps_the_cosim_defaults():

@@ -4,7 +4,7 @@
 
 Prints the wall time of each batch, the 2-vs-1 worker speedup (target >= 1.85 on 2 cores) and
 the per-run overhead after the first run of a worker (target <= 50 ms): the time the parent
-sees from sending a run to receiving its result, minus CoSimulation.run() inside the worker
+sees from sending a run to receiving its result, minus Simulation.run() inside the worker
 (split into the worker's own part -- load_scenario with the patch, metrics, status.json -- and
 the parent's -- pipe, renaming the run directory).
 """
@@ -38,7 +38,7 @@ def _matrix(folder: Path, scenarios: list[str], duration: float | None) -> Path:
 
 
 def _import_time() -> float:
-    code = "import time; t = time.perf_counter(); import vdm_traffic.cosim; print(time.perf_counter() - t)"
+    code = "import time; t = time.perf_counter(); import vdm_traffic.simulation; print(time.perf_counter() - t)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -71,7 +71,7 @@ def main() -> int:
     folder = Path(tmp_ctx.name) if tmp_ctx else args.keep
     folder.mkdir(parents=True, exist_ok=True)
     matrix = _matrix(folder, args.scenarios, args.duration)
-    print(f"cores: {os.cpu_count()}; import vdm_traffic.cosim in a fresh process: {_import_time() * 1e3:.0f} ms")
+    print(f"cores: {os.cpu_count()}; import vdm_traffic.simulation in a fresh process: {_import_time() * 1e3:.0f} ms")
 
     scaling = [_machine_scaling()]
     best: dict[int, tuple[float, object]] = {}
@@ -84,7 +84,7 @@ def main() -> int:
             assert res.failed == 0, f"{res.failed} runs failed"
             sim = sum(r.sim_time_s for r in res.records)
             print(f"round {rnd + 1}, {workers} worker(s): {res.executed} runs in {wall:.2f} s "
-                  f"(sum of CoSimulation.run: {sim:.2f} s)")
+                  f"(sum of Simulation.run: {sim:.2f} s)")
             if workers not in best or wall < best[workers][0]:
                 best[workers] = (wall, res)
         scaling.append(_machine_scaling())

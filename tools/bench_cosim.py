@@ -23,10 +23,10 @@ RUN = r"""
 import json, sys, time
 from pathlib import Path
 from vdm_traffic.scenario import load_scenario
-from vdm_traffic.cosim import CoSimulation
+from vdm_traffic.simulation import Simulation
 scn = load_scenario(sys.argv[1], duration=float(sys.argv[2]), mode=sys.argv[3])
 t0 = time.perf_counter()
-res = CoSimulation(scn, Path(sys.argv[4])).run()
+res = Simulation(scn, Path(sys.argv[4])).run()
 wall = time.perf_counter() - t0
 ego_steps = sum(e["rows"] or 0 for e in res.summary["egos"].values())
 print(json.dumps({"wall": wall, "steps": res.summary["steps"], "ego_steps": ego_steps,

@@ -285,8 +285,8 @@ def _ego_metrics(run_dir: Path, summary: dict[str, Any]) -> tuple[dict[str, dict
 
 def execute_run(task: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     """Run one task into `run_dir`; write and return its status (status.json, written last)."""
-    from vdm_traffic.cosim import CoSimulation
     from vdm_traffic.recording import write_json
+    from vdm_traffic.simulation import Simulation
 
     t0 = time.perf_counter()
     status: dict[str, Any] = {"run_id": task["run_id"], "status": "failed", "reason": None,
@@ -294,7 +294,7 @@ def execute_run(task: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     try:
         scn = _load(task)
         t1 = time.perf_counter()
-        result = CoSimulation(scn, run_dir).run()
+        result = Simulation(scn, run_dir).run()
         status["sim_time_s"] = time.perf_counter() - t1
         egos, note = _ego_metrics(run_dir, result.summary)
         status["egos"] = egos
@@ -323,7 +323,7 @@ def _quiet_worker() -> None:
 def _worker_main(conn) -> None:
     """A process-executor worker: runs tasks one after another until it receives None."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import vdm_traffic.cosim  # noqa: F401 - the expensive import (libsumo), once per worker
+    import vdm_traffic.simulation  # noqa: F401 - the expensive import (libsumo), once per worker
 
     _quiet_worker()  # after the import: an import error still reaches the console
 
@@ -351,7 +351,7 @@ class RunRecord:
     worker: int  # worker slot
     worker_run: int  # 1 = the first run of that worker process
     latency_s: float  # dispatch to result, seen by the parent
-    sim_time_s: float | None  # CoSimulation.run(), inside the worker
+    sim_time_s: float | None  # Simulation.run(), inside the worker
     wall_time_s: float | None  # the whole run inside the worker (load, simulate, metrics, status)
 
 
@@ -569,7 +569,7 @@ class RayWorker:
 
     def __init__(self) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        import vdm_traffic.cosim  # noqa: F401
+        import vdm_traffic.simulation  # noqa: F401
 
     def pid(self) -> int:
         return os.getpid()

@@ -138,9 +138,9 @@ def _one_line(summary: dict[str, Any], out: Path) -> str:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from vdm_traffic.cosim import CoSimulation
     from vdm_traffic.recording import CLEAN_END_REASONS
     from vdm_traffic.scenario import load_scenario
+    from vdm_traffic.simulation import Simulation
 
     scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode)
     out = Path(args.out) if args.out else Path("runs") / f"{scn.path.stem}-{scn.spec.driver.mode}"
@@ -150,11 +150,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     with sumo_messages_to_log_only() as console:
         update, close = progress_bar(not args.quiet, console)
         try:
-            result = CoSimulation(scn, out, gui=args.gui, progress=update).run()
-        except KeyboardInterrupt:
+            result = Simulation(scn, out, gui=args.gui, progress=update).run()
+        except KeyboardInterrupt as err:
             close()
             print(f"vdm-traffic: interrupted; what was recorded is in {out}", file=console)
-            return 130
+            return getattr(err, "exit_code", 130)
         finally:
             close()
     print(_one_line(result.summary, out))

@@ -150,8 +150,8 @@ def _child(argv: list[str]) -> int:
     """python -m vdm_traffic.compare SCENARIO MODE RUN_DIR DURATION|'' PROGRESS(0/1) RECORD_TRAFFIC(0/1)"""
     scenario, mode, run_dir, duration, progress, record = argv
     run_dir_p = Path(run_dir)
-    from vdm_traffic.cosim import CoSimulation
     from vdm_traffic.scenario import load_scenario
+    from vdm_traffic.simulation import Simulation
 
     scn = load_scenario(scenario, duration=float(duration) if duration else None, mode=mode,
                         patch=_traffic_patch(run_dir_p) if record == "1" else None)
@@ -159,7 +159,7 @@ def _child(argv: list[str]) -> int:
     with sumo_messages_to_log_only() as console:
         update, close = progress_bar(progress == "1", console, label=mode)
         try:
-            CoSimulation(scn, run_dir_p, progress=update).run()
+            Simulation(scn, run_dir_p, progress=update).run()
         except KeyboardInterrupt:  # the recording so far is written; the parent reports the interruption
             return 130
         finally:

@@ -47,12 +47,8 @@ MOTION: tuple[Column, ...] = (
 )
 
 _TIME = Column("t", F, "s", "simulation time")
-TRAJECTORY: tuple[Column, ...] = (
-    _TIME,
-    Column("ego", S, "", "ego vehicle id"),
-    *MOTION[:2],
+CONTEXT: tuple[Column, ...] = (  # what SUMO says about the ego and its surroundings
     Column("z", F, "m", "SUMO's elevation of the vehicle"),
-    *MOTION[2:],
     Column("edge", S, "", "SUMO edge id"),
     Column("lane", S, "", "SUMO lane id ('' off the network)"),
     Column("lane_pos", F, "m", "SUMO's position of the front bumper along the lane"),
@@ -67,6 +63,7 @@ TRAJECTORY: tuple[Column, ...] = (
     Column("lane_change", B, "", "the driver is changing lanes"),
     Column("curve_limited", B, "", "the driver drives slower than SUMO wants, for a curve ahead"),
 )
+TRAJECTORY: tuple[Column, ...] = (_TIME, Column("ego", S, "", "ego vehicle id"), *MOTION, *CONTEXT)
 MANEUVER: tuple[Column, ...] = (_TIME, *MOTION)
 
 TRAJECTORY_COLUMNS = tuple(c.name for c in TRAJECTORY)
@@ -74,9 +71,11 @@ MOTION_COLUMNS = tuple(c.name for c in MOTION)
 MANEUVER_COLUMNS = tuple(c.name for c in MANEUVER)
 STRING_COLUMNS = frozenset(c.name for c in TRAJECTORY if c.type == S)
 
-# rows are built by field name: a value in the wrong place cannot go unnoticed
+# the parts of a row are built by field name, and a row is (t, ego, *MotionValues, *SumoContext),
+# the order TRAJECTORY is defined in: a value cannot land in another column
 TrajectoryRow = NamedTuple("TrajectoryRow", [(c.name, Any) for c in TRAJECTORY])  # type: ignore[misc]
 MotionValues = NamedTuple("MotionValues", [(c.name, Any) for c in MOTION])  # type: ignore[misc]
+SumoContext = NamedTuple("SumoContext", [(c.name, Any) for c in CONTEXT])  # type: ignore[misc]
 
 
 def arrow_schema(columns: tuple[Column, ...] = TRAJECTORY) -> pa.Schema:

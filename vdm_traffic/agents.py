@@ -1,0 +1,255 @@
+"""Ego agents: what one SUMO vehicle taken over by vdm-traffic does each step.
+
+Both kinds share one small interface, so the loop (`plugin.DynamicVehicles`) only sequences
+SUMO and agents:
+- `start(sumo, t)`: take the vehicle over (at its departure, or when added while driving);
+- `before_step(sumo, t)`: read SUMO after its step; returns an end reason or None;
+- `row(t)`: the trajectory row for time t (`schema.TrajectoryRow`);
+- `act(sumo, t)`: decide and move for the coming step;
+- `after_step(sumo)`: right after SUMO's step, before anyone reads it.
+`DynamicEgo` is driver + vehicle model (nuPlan's tracker + motion model); `SumoDrivenEgo` lets
+SUMO drive and records the same columns, derived where SUMO has no value (the kinematic reference).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, understeer_gradient
+from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
+from vdm_traffic.driver.planner import plan
+from vdm_traffic.maneuvers import gear_for_speed
+from vdm_traffic.recording import motion_values
+from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
+from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
+from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
+from vdm_traffic.vehicle.backend import FloatOps, clip
+from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm
+from vdm_traffic.vehicle.integrate import stepper, substeps
+from vdm_traffic.vehicle.params import VehicleParams
+from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState, compile_params
+
+ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
+
+
+@dataclass(frozen=True)
+class RoadConditions:
+    """What SUMO's network does not carry, and how SUMO's slope becomes the model's grade."""
+
+    bank: Mapping[str, float]  # rad per edge, + pushes left
+    friction: Mapping[str, float]  # tire-road friction per edge (0: the vehicle's own)
+    grade_gain: float  # first-order low-pass gain per step on SUMO's slope (1: none)
+    max_grade: float  # rad, clamp on the grade
+
+    @classmethod
+    def of(cls, bank: Mapping[str, float], friction: Mapping[str, float], filter_time: float, max_grade: float,
+           dt: float) -> "RoadConditions":
+        return cls(dict(bank), dict(friction), min(dt / filter_time, 1.0) if filter_time > 0 else 1.0, max_grade)
+
+    def clamp(self, slope: float) -> float:
+        return clip(slope, -self.max_grade, self.max_grade)
+
+    def filtered(self, grade: float, slope: float) -> float:
+        """The grade after one more step of SUMO's (noisy) slope, clamped and low-pass filtered."""
+        return grade + (self.clamp(slope) - grade) * self.grade_gain
+
+    def road(self, grade: float, edge: str) -> Road:
+        return Road(grade, self.bank.get(edge, 0.0), self.friction.get(edge, 0.0))
+
+
+class EgoStatus(NamedTuple):
+    phase: str  # "pending" (not in SUMO yet), "active", "ended"
+    end_reason: str | None  # arrived, duration, teleported, removed, collision, released, not departed, error: ...
+    depart_time: float | None  # s
+    end_time: float | None  # s
+
+
+class EgoSnapshot(NamedTuple):
+    """`DynamicVehicles.state(id)`: the model state (CoG, network frame) and what acted on it last."""
+
+    state: VehicleState
+    forces: Forces
+    controls: Controls
+
+
+class _Agent:
+    """Bookkeeping both kinds share: identity, vehicle, status, the SUMO reading and grade."""
+
+    def __init__(self, vid: str, vehicle: VehicleParams, road: RoadConditions, dt: float) -> None:
+        self.id, self.vehicle, self.road_conditions, self.dt = vid, vehicle, road, dt
+        self.mp: ModelParams = compile_params(vehicle)
+        self.status = EgoStatus("pending", None, None, None)
+        self.reading: EgoReading | None = None
+        self.grade = 0.0
+        self.collisions: list[dict] = []
+
+    def end(self, reason: str, t: float) -> None:
+        if self.status.phase != "ended":
+            self.status = self.status._replace(phase="ended", end_reason=reason, end_time=t)
+
+    def _read(self, sumo: Sumo, t: float, motion: bool) -> str | None:
+        try:
+            self.reading = sumo.read(self.id, motion=motion)
+        except SumoError:
+            self.reading = None
+            if sumo.exists(self.id):
+                raise
+            return "removed"  # by SUMO or another client, with no event we know of
+        self.grade = self.road_conditions.filtered(self.grade, self.reading.slope)
+        return None
+
+    def _row(self, sumo: Sumo, t: float, motion: MotionValues, lane_change: bool, curve_limited: bool) -> TrajectoryRow:
+        r = self.reading
+        context = SumoContext(z=r.z, edge=r.edge, lane=r.lane, lane_pos=r.lane_pos, lateral_offset=r.lateral_offset,
+                              v_desired=r.v_desired, leader=r.leader, gap=r.gap, leader_speed=r.leader_speed,
+                              slope=r.slope, grade=self.grade, in_junction=sumo.in_junction(r.lane),
+                              lane_change=lane_change, curve_limited=curve_limited)
+        return TrajectoryRow(t, self.id, *motion, *context)
+
+    def after_step(self, sumo: Sumo) -> None:
+        pass
+
+
+class DynamicEgo(_Agent):
+    """The driver model drives the vehicle model; its pose and speed go to SUMO each step."""
+
+    def __init__(self, vid: str, vehicle: VehicleParams, road: RoadConditions, dt: float, driver: DriverConfig) -> None:
+        super().__init__(vid, vehicle, road, dt)
+        self.cfg = driver
+        self.k_us = understeer_gradient(self.mp)
+        self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
+        self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
+        self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
+        self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
+        self.curve_limited, self.v_target = False, 0.0
+        self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
+        self.handover: Handover | None = None
+        self._step_start: tuple | None = None  # (state, forces, controls, memory) before the last act
+
+    def start(self, sumo: Sumo, t: float) -> None:
+        self.status = EgoStatus("active", None, t, None)
+        self.route = sumo.route(self.id)
+        r = sumo.read(self.id)
+        x, y = cog_from_front(r.x_front, r.y_front, r.yaw, self.mp.cog_to_front)
+        self.state = VehicleState(x, y, r.yaw, r.speed, 0.0, 0.0, gear_for_speed(r.speed, self.mp))
+        self.grade = self.road_conditions.clamp(r.slope)
+        self.handover = sumo.take_control(self.id, self.vehicle.length, self.vehicle.width)
+        self.cf_accel, self.cf_decel = sumo.accel_limits(self.id)
+        self.forces = derivatives(self.state, self.controls, self.mp, self.road_conditions.road(self.grade, r.edge))[1]
+        self.delay_line = delay_line_for(self.cfg)
+        sumo.publish_speed(self.id, r.speed, 0.0)
+        self.speed_in_last_step = self.published_speed = r.speed
+
+    def after_step(self, sumo: Sumo) -> None:
+        """Publish the true speed and acceleration of the step just run: followers react to it."""
+        sumo.publish_speed(self.id, self.state.vx, self.forces.ax)
+        self.speed_in_last_step, self.published_speed = self.published_speed, self.state.vx
+
+    def before_step(self, sumo: Sumo, t: float) -> str | None:
+        gone = self._read(sumo, t, motion=False)
+        if gone:
+            return gone
+        r = self.reading
+        if self._arrived(sumo, r):
+            return "arrived"
+        self.road = self.road_conditions.road(self.grade, r.edge)
+        p = plan(sumo, self.id, self.route, r, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
+                 self.cf_accel, self.cf_decel, self.speed_in_last_step)
+        self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
+        return None
+
+    def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
+        motion = motion_values(self.state, self.forces, self.controls, self.mp.max_steer)
+        return self._row(sumo, t, motion, self.memory.lane_change is not None, self.curve_limited)
+
+    def decide(self, t: float, j: int) -> None:
+        """The controls for control period j of the step starting at t (the driver's, or set_controls')."""
+        h = self.dt / self.control_steps
+        if self.external is not None:
+            c = self.controls = self.external
+            self.memory = self.memory._replace(throttle=c.throttle, brake=c.brake, steer=c.steer)
+            return
+        act = drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path, self.memory, self.mp, self.road,
+                    self.cfg, self.k_us, h, self.delay_line)
+        self.memory, self.controls = act.memory, act.controls
+
+    def begin_step(self) -> None:
+        self._step_start = (self.state, self.forces, self.controls, self.memory)
+
+    def act(self, sumo: Sumo, t: float) -> None:
+        self.begin_step()
+        for j in range(self.control_steps):
+            self.decide(t, j)
+            self.state, self.forces = self.step_vehicle(self.state, self.controls, self.road)
+        self.push(sumo, t)
+
+    def override(self, sumo: Sumo, t: float, controls: Controls) -> None:
+        """Redo the coming step (already integrated and placed at t) with these controls."""
+        self.state, self.forces, self.controls, self.memory = self._step_start
+        self.external = controls
+        self.act(sumo, t)
+
+    def push(self, sumo: Sumo, t: float) -> None:
+        """The pose for the coming step into SUMO: front bumper and heading."""
+        self.external = None
+        st = self.state
+        if not math.isfinite(st.x + st.y + st.yaw + st.vx + st.vy + st.yaw_rate):
+            raise SumoError(f"ego {self.id!r}: vehicle state became non-finite at t = {t:.2f} s")
+        sumo.move(self.id, *front_from_cog(st.x, st.y, st.yaw, self.mp.cog_to_front), st.yaw)
+
+    def _arrived(self, sumo: Sumo, r: EgoReading) -> bool:
+        """The front bumper reaches the end of the route within the next step (SUMO never ends a
+        moved vehicle's trip: the ego is removed and its last row is the one before the end)."""
+        path = self.path
+        if r.route_index < len(self.route) - 1 or path is None or sumo.lane_edge(path.lanes[-1]) != self.route[-1]:
+            return False
+        st = self.state
+        reach = ARRIVAL_MARGIN + st.vx * self.dt
+        if path.length - self.memory.s > 3.0 * reach:  # still far (memory.s is one step old): skip the projection
+            return False
+        front = front_from_cog(st.x, st.y, st.yaw, self.mp.cog_to_front)
+        return path.length - path.project(*front, self.memory.hint).s <= reach  # the next step would pass the end
+
+    def snapshot(self) -> EgoSnapshot:
+        return EgoSnapshot(self.state, self.forces, self.controls)
+
+
+class SumoDrivenEgo(_Agent):
+    """SUMO drives; the row's model columns are derived from SUMO's motion (inverse model)."""
+
+    def start(self, sumo: Sumo, t: float) -> None:
+        self.status = EgoStatus("active", None, t, None)
+        self.grade = self.road_conditions.clamp(sumo.read(self.id).slope)
+        self.prev_yaw: float | None = None
+
+    def before_step(self, sumo: Sumo, t: float) -> str | None:
+        return self._read(sumo, t, motion=True)
+
+    def act(self, sumo: Sumo, t: float) -> None:
+        pass
+
+    def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
+        """Pedals and forces from the inverse model of SUMO's acceleration, yaw rate from the
+        heading, steer from the curvature (atan(L r / v)), vy = 0."""
+        mp, r = self.mp, self.reading
+        x, y = cog_from_front(r.x_front, r.y_front, r.yaw, mp.cog_to_front)
+        yaw_rate = 0.0 if self.prev_yaw is None else math.remainder(r.yaw - self.prev_yaw, 2 * math.pi) / self.dt
+        self.prev_yaw = r.yaw
+        v, a = r.speed, r.acceleration
+        road = self.road_conditions.road(self.grade, r.edge)
+        gear = gear_for_speed(v, mp)
+        f_aero, f_roll, f_grade = road_load(v, mp, road)
+        need = required_force(v, a, mp, road)  # the inverse model, as the driver uses it
+        throttle, brake = pedals_for_force(need, v, gear, mp)
+        delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
+        ay = v * yaw_rate
+        motion = MotionValues(
+            x=x, y=y, yaw=r.yaw, vx=v, vy=0.0, yaw_rate=yaw_rate, ax=a, ay=ay, throttle=min(throttle, 1.0),
+            brake=min(brake, 1.0), steer=delta / mp.max_steer, delta=delta, gear=gear + 1,
+            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=max(need, 0.0),
+            f_brake=max(-need, 0.0), f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
+            f_yf=mp.mass * ay * mp.lr / mp.wheelbase, f_yr=mp.mass * ay * mp.lf / mp.wheelbase)
+        return self._row(sumo, t, motion, False, False)
