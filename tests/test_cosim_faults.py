@@ -191,3 +191,25 @@ sumo.close()
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert [float(v) for v in proc.stdout.split()] == [1.0, 1.0, 1.0]
+
+
+def test_a_run_closed_mid_step_does_not_break_the_next_in_the_same_process(tmp_path):
+    """libsumo keeps moved vehicles in a static list until the next step; a run closed right after the
+    plug-in moved its ego must not crash the next SUMO of the process (batch workers reuse processes)."""
+    code = """
+import sys
+from pathlib import Path
+from vdm_traffic.simulation import Simulation
+out = Path(sys.argv[2])
+with Simulation(sys.argv[1], out / "first") as sim:
+    while sim.sumo.time < 40.0:   # the ego departs at 30 s: it is driven (and moved) now
+        sim.step()
+print(sim.result.summary["egos"]["ego"]["end_reason"])
+second = Simulation(sys.argv[1], out / "second").run()
+print(second.summary["egos"]["ego"]["end_reason"])
+"""
+    proc = subprocess.run([sys.executable, "-c", code, str(SHIPPED / "roundabout" / "scenario.toml"), str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["duration", "arrived"]
+    assert trajectory(tmp_path / "first", "ego")["t"][-1] == pytest.approx(40.0)

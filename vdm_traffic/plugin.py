@@ -70,6 +70,7 @@ class DynamicVehicles(StepListener):
         self.recorder = Recorder()
         self.events: list[dict[str, Any]] = []
         self.steps = 0
+        self.hold = False  # True: the next listener call records but moves nothing (the run's last step)
         self._stacked: dict[tuple[str, ...], Any] = {}
         self._warn_about_options()
         for vid, vehicle in (vehicles or {}).items():
@@ -119,7 +120,7 @@ class DynamicVehicles(StepListener):
                 continue
             if reason is not None:
                 self._end(agent.id, reason, t, remove=reason == "arrived")
-            else:
+            elif not self.hold:
                 driving.append(agent)
         if self.dynamic and len(driving) >= BATCH_MIN_EGOS:
             self._act_batch(driving, t)

@@ -99,6 +99,8 @@ class Simulation:
             if self.sumo is None:
                 self.start()
             if not self.done:
+                # the last step: record, move nothing (a move would need a step that never comes)
+                self.plugin.hold = self.sumo.time + self.plugin.dt >= self.scenario.end - 1e-9
                 self.sumo.step()
                 if self.progress:
                     self.progress(self.sumo.time - self.scenario.begin, self.scenario.spec.sumo.duration)

@@ -22,13 +22,17 @@ import os
 from pathlib import Path
 from typing import Any, NamedTuple, Sequence
 
-os.environ.setdefault("LIBSUMO_AS_TRACI", "quiet")  # libsumo's import-time pyarrow version chatter
-
-import libsumo  # noqa: E402
-import sumo as _sumo_pkg  # noqa: E402
-import traci  # noqa: E402  (the socket client: sumo-gui, users' own traci loops)
+import traci  # noqa: E402 - first: the socket client (sumo-gui, users' loops); the variable below would make it libsumo
 import traci.connection  # noqa: E402
 from traci.step import StepListener  # noqa: E402,F401  (libsumo and traci share this base class)
+
+_USER_SET = "LIBSUMO_AS_TRACI" in os.environ
+os.environ.setdefault("LIBSUMO_AS_TRACI", "quiet")  # only for libsumo's import-time pyarrow version chatter
+import libsumo  # noqa: E402
+import sumo as _sumo_pkg  # noqa: E402
+
+if not _USER_SET:
+    del os.environ["LIBSUMO_AS_TRACI"]  # a user's later `import traci` must get the socket client
 
 from vdm_traffic.sumo.convert import sumo_angle, yaw_from_sumo_angle  # noqa: E402
 
@@ -153,13 +157,26 @@ class Sumo:
         self._lane_count: dict[str, int] = {}
         self._lengths: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
+        self._listeners: list[int] = []
+        self._move_pending = False  # a moveToXY since the last step
         self._open = owned
 
     # -- lifecycle -----------------------------------------------------------------------
     def close(self) -> None:
+        """Remove the listeners added here (libsumo keeps them across runs in one process), close SUMO if owned."""
+        for listener_id in self._listeners:
+            try:
+                self._sim.removeStepListener(listener_id)
+            except Exception:  # noqa: BLE001 - a dead connection has none left
+                pass
+        self._listeners.clear()
         if self._open:
             self._open = False
             try:
+                if self._move_pending and self._sim is libsumo:
+                    # libsumo keeps moveToXY'd vehicles in a static list until the next step: closing
+                    # with one pending makes the next SUMO of this process crash (libsumo 1.28)
+                    self._sim.simulationStep()
                 self._sim.close()
             except Exception:  # noqa: BLE001 - closing a crashed SUMO must not mask the real error
                 pass
@@ -176,6 +193,7 @@ class Sumo:
 
     def step(self) -> None:
         """Advance one step (the step listeners run at its end)."""
+        self._move_pending = False
         try:
             self._sim.simulationStep()
         except self._error as err:
@@ -204,10 +222,9 @@ class Sumo:
             return ""
 
     def add_listener(self, listener: StepListener) -> int:
-        return self._sim.addStepListener(listener)
-
-    def remove_listener(self, listener_id: int) -> None:
-        self._sim.removeStepListener(listener_id)
+        listener_id = self._sim.addStepListener(listener)
+        self._listeners.append(listener_id)
+        return listener_id
 
     def vehicle_ids(self) -> tuple[str, ...]:
         return tuple(self._v.getIDList())
@@ -313,6 +330,7 @@ class Sumo:
     # -- per-step writes -------------------------------------------------------------------
     def move(self, veh: str, x_front: float, y_front: float, yaw: float) -> None:
         """Place the vehicle's front bumper at (x, y) with heading yaw for the next step."""
+        self._move_pending = True
         try:
             self._v.moveToXY(veh, "", -1, x_front, y_front, sumo_angle(yaw), KEEP_ROUTE_EXACT, 100.0)
         except self._error as err:

@@ -1,0 +1,181 @@
+"""The plug-in in a user's own TraCI loop (real SUMO: libsumo, the socket traci client, a Connection)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from cosim_helpers import ROOT, trajectory
+from sumo_nets import CAR_TYPE, _netconvert
+from vdm_traffic.schema import TRAJECTORY_COLUMNS
+
+pytestmark = pytest.mark.sumo
+
+
+def _user_config(folder):
+    """A user's own SUMO setup: a 1.2 km two-lane road with a bend, some traffic, a plain sumocfg
+    (SUMO's default 1 s step is overridden to 0.1 s; no collision options)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    net = _netconvert(folder, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="600" y="0"/>
+        <node id="c" x="1150" y="150"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="2" speed="25"/>
+        <edge id="bc" from="b" to="c" numLanes="2" speed="25"/>
+        """)
+    (folder / "traffic.rou.xml").write_text(textwrap.dedent(f"""\
+        <routes>
+            {CAR_TYPE}
+            <route id="main" edges="ab bc"/>
+            <flow id="f" type="car" route="main" begin="0" end="60" period="6" departLane="random" departSpeed="max"/>
+        </routes>
+        """))
+    cfg = folder / "my.sumocfg"
+    cfg.write_text(textwrap.dedent(f"""\
+        <configuration>
+            <input><net-file value="{net.name}"/><route-files value="traffic.rou.xml"/></input>
+            <time><step-length value="0.1"/></time>
+            <report><no-step-log value="true"/><no-warnings value="true"/></report>
+        </configuration>
+        """))
+    return cfg
+
+
+# The README/docs example, with the checks a test needs. argv: API (libsumo|traci|connection), cfg, out
+USER_LOOP = """
+import json, sys, warnings
+api, cfg, out = sys.argv[1:4]
+warnings.simplefilter("always")
+import vdm_traffic
+from vdm_traffic.sumo.adapter import sumo_binary
+if api == "libsumo":
+    import libsumo as traci
+else:
+    import traci
+with warnings.catch_warnings(record=True) as caught:
+    traci.start([sumo_binary("sumo"), "-c", cfg], **({"label": "mine"} if api == "connection" else {}))
+    conn = traci.getConnection("mine") if api == "connection" else traci
+    conn.route.add("ego_route", ["ab", "bc"])
+    conn.vehicle.add("veh42", "ego_route", depart="5", departLane="0", departSpeed="10")
+    plugin = vdm_traffic.DynamicVehicles(conn, {"veh42": "midsize-sedan"})
+    conn.addStepListener(plugin)
+speeds, braked = [], []
+while conn.simulation.getMinExpectedNumber() > 0:
+    conn.simulationStep()
+    t = conn.simulation.getTime()
+    if plugin.status("veh42").phase == "active":
+        speeds.append((t, conn.vehicle.getSpeed("veh42")))
+        if 30.0 <= t < 32.0:   # an external controller: full brake for 2 s
+            plugin.set_controls("veh42", throttle=0.0, brake=1.0, steer=0.0)
+            braked.append((t, plugin.state("veh42").forces.ax))
+summary = plugin.write(out)
+conn.close()
+print(json.dumps({"speeds": speeds, "braked": braked, "status": plugin.status("veh42")._asdict(),
+                  "warnings": [str(w.message) for w in caught], "mode": summary["mode"]}))
+"""
+
+
+@pytest.mark.parametrize("api", ["libsumo", "traci", "connection"])
+def test_users_own_loop_drives_the_vehicle_to_its_route_end(tmp_path, api):
+    cfg = _user_config(tmp_path / "net")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", USER_LOOP, api, str(cfg), str(out)], capture_output=True,
+                          text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    st = res["status"]
+    assert st["phase"] == "ended" and st["end_reason"] == "arrived" and 5.0 <= st["depart_time"] <= 5.2
+    # the user's SUMO runs without collision checks of moved vehicles: said once
+    assert sum("collision.action" in w for w in res["warnings"]) == 1
+    rows = trajectory(out, "veh42")
+    assert list(trajectory(out)) == list(TRAJECTORY_COLUMNS)
+    assert rows["edge"][-1] == "bc" and rows["lane_pos"][-1] > 500.0  # driven to the end of its route
+    # SUMO's speed of the vehicle is the model's (published each step)
+    model_vx = dict(zip(np.round(rows["t"], 1), rows["vx"]))
+    errors = [abs(v - model_vx[round(t, 1)]) for t, v in res["speeds"] if round(t, 1) in model_vx]
+    assert len(errors) > 300 and float(np.median(errors)) <= 0.05
+    # the external full brake decelerates the car hard (brake torque / (m r_w), capped by mu g)
+    braking = (rows["t"] > 30.3) & (rows["t"] < 32.0)
+    assert rows["brake"][braking].min() == 1.0 and rows["ax"][braking].max() < -6.0
+    assert max(a for _, a in res["braked"]) < -6.0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["egos"]["veh42"]["end_reason"] == "arrived" and summary["step_length"] == pytest.approx(0.1)
+    assert (out / "fcd.xml").exists()
+
+
+RELEASE_AND_ADD = """
+import json, sys
+import libsumo
+import vdm_traffic
+from vdm_traffic.sumo.adapter import sumo_binary
+cfg = sys.argv[1]
+libsumo.start([sumo_binary("sumo"), "-c", cfg, "--collision.action", "warn"])
+plugin = vdm_traffic.DynamicVehicles(libsumo)   # nothing handed over yet
+libsumo.addStepListener(plugin)
+modes_before = None
+log = []
+while libsumo.simulation.getMinExpectedNumber() > 0 and libsumo.simulation.getTime() < 80:
+    libsumo.simulationStep()
+    t = round(libsumo.simulation.getTime(), 1)
+    if t == 10.0:   # a vehicle already driving is taken over at once
+        modes_before = (libsumo.vehicle.getSpeedMode("f.0"), libsumo.vehicle.getLaneChangeMode("f.0"))
+        plugin.add("f.0", "suv")
+    if t == 20.0:
+        plugin.release("f.0")
+        log.append((libsumo.vehicle.getSpeedMode("f.0"), libsumo.vehicle.getLaneChangeMode("f.0")))
+    if 20.0 < t < 25.0 and "f.0" in libsumo.vehicle.getIDList():
+        log.append(libsumo.vehicle.getSpeed("f.0"))
+s = plugin.write(sys.argv[2])
+print(json.dumps({"status": plugin.status("f.0")._asdict(), "before": modes_before, "log": log,
+                  "rows": s["egos"]["f.0"]["rows"]}))
+"""
+
+
+def test_add_a_driving_vehicle_then_release_it_to_sumo(tmp_path):
+    cfg = _user_config(tmp_path / "net")
+    proc = subprocess.run([sys.executable, "-c", RELEASE_AND_ADD, str(cfg), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    st = res["status"]
+    assert st["end_reason"] == "released" and st["depart_time"] == pytest.approx(10.0)
+    assert st["end_time"] == pytest.approx(20.0)
+    assert res["log"][0] == res["before"]  # SUMO's own speed and lane-change modes are back
+    assert len(res["log"]) > 10 and min(res["log"][1:]) > 5.0  # and SUMO drives it on
+    rows = trajectory(tmp_path / "out", "f.0")
+    assert rows["t"][0] == pytest.approx(10.0) and rows["t"][-1] == pytest.approx(20.0)
+    assert res["rows"] == rows["t"].size
+
+
+def test_bad_handles_are_clear_errors(tmp_path):
+    cfg = _user_config(tmp_path / "net")
+    code = """
+import sys, libsumo, vdm_traffic
+from vdm_traffic.sumo.adapter import sumo_binary
+libsumo.start([sumo_binary("sumo"), "-c", sys.argv[1], "--collision.action", "warn"])
+plugin = vdm_traffic.DynamicVehicles(libsumo, {"later": "city-car"})
+for call in (lambda: plugin.set_controls("nobody", brake=1.0), lambda: plugin.set_controls("later", brake=1.0),
+             lambda: plugin.state("later"), lambda: plugin.add("later", "city-car"),
+             lambda: plugin.add("x", "no-such-preset")):
+    try:
+        call()
+        print("accepted")
+    except Exception as err:
+        print(type(err).__name__, str(err).splitlines()[0])
+libsumo.simulationStep()
+"""
+    proc = subprocess.run([sys.executable, "-c", code, str(cfg)], capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0] == "ValueError vehicle 'nobody' is not handled by the plug-in"
+    assert lines[1] == "ValueError vehicle 'later' is not driven by the model now (pending)"
+    assert lines[2] == "ValueError vehicle 'later' has no model state (pending)"
+    assert lines[3] == "ValueError vehicle 'later' is already handled by the plug-in"
+    assert "no-such-preset" in lines[4] and "accepted" not in lines
