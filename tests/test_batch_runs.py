@@ -253,7 +253,7 @@ duration = 45.0
 
 def test_metrics_failure_keeps_the_summary_figures_with_a_note(tmp_path):
     """A run whose recording cannot be read for metrics still gives its row, from summary.json."""
-    from vdm_traffic.batch import _ego_metrics
+    from vdm_traffic.batch.runs import _ego_metrics
     summary = {"egos": {"ego": {"end_reason": "arrived", "collisions": 0, "teleports": 0,
                                 "travel_time_s": 12.5, "vehicle": "suv", "collision_events": []}}}
     rows, note = _ego_metrics(tmp_path, summary)  # no trajectory.parquet here
