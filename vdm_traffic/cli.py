@@ -255,9 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "processes (or on Ray); results.parquet/.csv")
     p.add_argument("matrix", metavar="MATRIX.toml", help="matrix file (docs/batch.md)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--executor", choices=["process", "ray"], default="process",
-                   help="local processes (default) or a Ray cluster (pip install 'vdm-traffic[cluster]')")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2; not for sequential)")
+    p.add_argument("--executor", choices=["process", "ray", "sequential"], default="process",
+                   help="local processes (default), a Ray cluster (pip install 'vdm-traffic[cluster]'), or "
+                        "sequential: every run in this process, one after another (debugging, pdb)")
     p.add_argument("--address", default=None, metavar="ADDR", help="Ray cluster address (default: local Ray)")
     p.add_argument("--resume", action="store_true", help="skip runs already complete, redo missing or failed ones")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,7 +17,7 @@ The modules:
 
 - ``matrix``: the matrix file (MatrixSpec), its runs (RunSpec, load_matrix), the scenario patch;
 - ``runs``: one run (execute_run) and its directory (partial, finalize, complete);
-- ``pools``: the executors behind one interface (Pool): ProcessPool, RayPool;
+- ``pools``: the executors behind one interface (Pool): ProcessPool, RayPool, SequentialPool;
 - ``results``: the batch directory's layout and the results table's columns (build_table),
   shared with vdm_traffic.report;
 - ``api``: run_batch, BatchResult, describe.
@@ -28,10 +28,10 @@ when ``executor="ray"`` is used (optional extra ``vdm-traffic[cluster]``).
 
 from vdm_traffic.batch.api import BatchResult, RunRecord, describe, run_batch
 from vdm_traffic.batch.matrix import MatrixSpec, RunSpec, apply_patch, load_matrix
-from vdm_traffic.batch.pools import EXECUTORS, Pool, ProcessPool, RayPool, RayWorker, make_pool
+from vdm_traffic.batch.pools import EXECUTORS, Pool, ProcessPool, RayPool, RayWorker, SequentialPool, make_pool
 from vdm_traffic.batch.results import build_table
 from vdm_traffic.batch.runs import execute_run
 
 __all__ = ["EXECUTORS", "BatchResult", "MatrixSpec", "Pool", "ProcessPool", "RayPool", "RayWorker", "RunRecord",
-           "RunSpec", "apply_patch", "build_table", "describe", "execute_run", "load_matrix",
+           "RunSpec", "SequentialPool", "apply_patch", "build_table", "describe", "execute_run", "load_matrix",
            "make_pool", "run_batch"]

@@ -52,8 +52,9 @@ def run_batch(matrix_path: Path, out_dir: Path, workers: int = 2, executor: str 
               hook: Hook | None = None) -> BatchResult:
     """Run every run of a matrix file into `out_dir` (see the package doc and docs/batch.md).
 
-    resume: skip runs already complete (status ok, by run id); without it every run is executed
-    again. `hook(event, run, pid)` is called in the parent when a worker starts a run (tests).
+    executor: "process", "ray" or "sequential" (this process, one run after another; `workers` is
+    ignored). resume: skip runs already complete (status ok, by run id); without it every run is
+    executed again. `hook(event, run, pid)` is called in the parent when a worker starts a run (tests).
     Bad input (matrix, scenarios, vehicles, options): InputError before anything is written.
     """
     t0 = time.perf_counter()

@@ -1,7 +1,8 @@
 """Executors of a batch's runs, all behind one small interface (`Pool`):
 
 - ProcessPool: long-lived local worker processes (multiprocessing, spawn), one run at a time each;
-- RayPool: one Ray actor per worker (optional extra vdm-traffic[cluster], imported only here).
+- RayPool: one Ray actor per worker (optional extra vdm-traffic[cluster], imported only here);
+- SequentialPool: every run in the current process, one after another (debugging: pdb, profilers).
 
 Each runs `vdm_traffic.batch.runs.execute_run` per run (libsumo is one SUMO per process at a time:
 a run starts and closes its SUMO, so a process runs any number of runs one after another).
@@ -20,9 +21,10 @@ from typing import Any, Callable, Protocol, runtime_checkable
 from vdm_traffic.batch.matrix import RunSpec
 from vdm_traffic.batch.results import STATUS_FILE
 from vdm_traffic.batch.runs import execute_run, fail_partial, finalize, fresh_partial
+from vdm_traffic.console import sumo_messages_to_log_only
 from vdm_traffic.errors import InputError, one_line
 
-EXECUTORS = ("process", "ray")
+EXECUTORS = ("process", "ray", "sequential")
 FIRST_RUN_ALLOWANCE = 60.0  # s added to a worker's first run's timeout: spawn, imports, first SUMO start
 
 # hook(event, run, pid): called in the parent when a worker starts a run (event "started"; pid None on Ray)
@@ -45,11 +47,13 @@ class Pool(Protocol):
 
 
 def make_pool(executor: str, workers: int, address: str | None = None) -> Pool:
-    """The pool of an executor name (EXECUTORS)."""
+    """The pool of an executor name (EXECUTORS); `workers` is ignored by "sequential"."""
     check_executor(executor)
     if executor == "process":
         return ProcessPool(workers)
-    return RayPool(workers, address)
+    if executor == "ray":
+        return RayPool(workers, address)
+    return SequentialPool()
 
 
 def check_executor(executor: str) -> None:
@@ -77,6 +81,34 @@ def _died(exitcode: int | None) -> str:
             name = "?"
         return f"worker died: signal {-exitcode} ({name})"
     return f"worker died: exit code {exitcode}"
+
+
+# -- in this process -----------------------------------------------------------------------------
+class SequentialPool:
+    """Every run in the calling process, one after another: breakpoints and pdb work in the run.
+    No timeout (the matrix's `timeout` does not apply); a run that raises is recorded as failed
+    with its reason, like in a worker; a crash of SUMO itself ends the batch. SUMO's messages on
+    stderr go to each run's sumo.log only (stdout and pdb are untouched)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def run(self, pending: list[RunSpec], runs_dir: Path, on_done: OnDone, hook: Hook | None) -> None:
+        for run in pending:
+            partial = fresh_partial(runs_dir, run.run_id)
+            self.count += 1
+            sent = time.perf_counter()
+            if hook is not None:
+                hook("started", run, os.getpid())
+            with sumo_messages_to_log_only():  # as `vdm-traffic run`: the console is for the progress bar
+                status = execute_run(run.task(), partial)
+            finalize(runs_dir, run.run_id)
+            on_done(run, status, 0, self.count, time.perf_counter() - sent)
+
+    def close(self) -> None:
+        pass
+
+    kill = close
 
 
 # -- local worker processes ----------------------------------------------------------------------
