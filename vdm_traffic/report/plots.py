@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -83,6 +83,21 @@ def _no_data(ax) -> None:
     ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", va="center", color="grey")
 
 
+def _two_panels(series: list[tuple[str, str, dict[str, np.ndarray]]], top: Callable[[dict], Any],
+                bottom: Callable[[dict], Any], title: str, ylabels: tuple[str, str], path: Path) -> Path:
+    """Two stacked time-series panels sharing the time axis, one line per series in each."""
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=TWO_PANEL_SIZE, dpi=DPI, sharex=True)
+    for name, colour, c in series:
+        a1.plot(c["t"], top(c), color=colour, lw=1.2, label=name)
+        a2.plot(c["t"], bottom(c), color=colour, lw=1.2, label=name)
+    a1.set(ylabel=ylabels[0], title=title)
+    a2.set(xlabel="simulation time [s]", ylabel=ylabels[1])
+    if not series:
+        _no_data(a1)
+    return _finish(fig, [a1, a2], path)
+
+
 def plot_run_comparison(runs: Mapping[str, Path], out_dir: Path) -> list[Path]:
     """Time series of each run (label -> run directory), one PNG per quantity in out_dir:
     speed.png (vx solid, SUMO's wanted speed v_desired dashed), acceleration.png (ax, ay),
@@ -103,15 +118,8 @@ def plot_run_comparison(runs: Mapping[str, Path], out_dir: Path) -> list[Path]:
         _no_data(ax)
     paths.append(_finish(fig, [ax], out_dir / "speed.png"))
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=TWO_PANEL_SIZE, dpi=DPI, sharex=True)
-    for name, colour, c in series:
-        a1.plot(c["t"], c["ax"], color=colour, lw=1.2, label=name)
-        a2.plot(c["t"], c["ay"], color=colour, lw=1.2, label=name)
-    a1.set(ylabel="ax [m/s^2]", title="Acceleration (body frame)")
-    a2.set(xlabel="simulation time [s]", ylabel="ay [m/s^2]")
-    if not series:
-        _no_data(a1)
-    paths.append(_finish(fig, [a1, a2], out_dir / "acceleration.png"))
+    paths.append(_two_panels(series, lambda c: c["ax"], lambda c: c["ay"], "Acceleration (body frame)",
+                             ("ax [m/s^2]", "ay [m/s^2]"), out_dir / "acceleration.png"))
 
     fig, ax = plt.subplots(figsize=SERIES_SIZE, dpi=DPI)
     for name, colour, c in series:
@@ -123,15 +131,9 @@ def plot_run_comparison(runs: Mapping[str, Path], out_dir: Path) -> list[Path]:
         _no_data(ax)
     paths.append(_finish(fig, [ax], out_dir / "lateral_offset.png"))
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=TWO_PANEL_SIZE, dpi=DPI, sharex=True)
-    for name, colour, c in series:
-        a1.plot(c["t"], np.degrees(c["delta"]), color=colour, lw=1.2, label=name)
-        a2.plot(c["t"], c["steer"], color=colour, lw=1.2, label=name)
-    a1.set(ylabel="delta [deg]", title="Steering: road-wheel angle (kinematic: derived from the yaw rate)")
-    a2.set(xlabel="simulation time [s]", ylabel="steer [-1, 1]")
-    if not series:
-        _no_data(a1)
-    paths.append(_finish(fig, [a1, a2], out_dir / "steering.png"))
+    paths.append(_two_panels(series, lambda c: np.degrees(c["delta"]), lambda c: c["steer"],
+                             "Steering: road-wheel angle (kinematic: derived from the yaw rate)",
+                             ("delta [deg]", "steer [-1, 1]"), out_dir / "steering.png"))
     return paths
 
 
