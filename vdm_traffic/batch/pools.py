@@ -87,8 +87,8 @@ def _died(exitcode: int | None) -> str:
 class SequentialPool:
     """Every run in the calling process, one after another: breakpoints and pdb work in the run.
     No timeout (the matrix's `timeout` does not apply); a run that raises is recorded as failed
-    with its reason, like in a worker; a crash of SUMO itself ends the batch. SUMO's messages on
-    stderr go to each run's sumo.log only (stdout and pdb are untouched)."""
+    with its reason, like in a worker; a crash of SUMO itself ends the batch. While a run executes
+    stderr goes nowhere (SUMO's messages are in its sumo.log); stdout and pdb are untouched."""
 
     def __init__(self) -> None:
         self.count = 0

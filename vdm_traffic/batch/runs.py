@@ -8,6 +8,7 @@ import os
 import shutil
 import time
 import traceback
+from bdb import BdbQuit
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +62,8 @@ def execute_run(task: dict[str, Any], run_dir: Path) -> dict[str, Any]:
         errors = [f"{ego}: {m['end_reason']}" for ego, m in result.summary["egos"].items()
                   if str(m.get("end_reason") or "").startswith("error:")]
         status["status"], status["reason"] = (STATUS_FAILED, "; ".join(errors)) if errors else (STATUS_OK, None)
+    except BdbQuit:  # quitting pdb (sequential executor) ends the batch, not just this run
+        raise
     except Exception as err:  # noqa: BLE001 - recorded as a failed run
         status["reason"] = one_line(err)
         status["traceback"] = traceback.format_exc()
