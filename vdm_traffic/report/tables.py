@@ -7,7 +7,7 @@ import csv
 import io
 import math
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -50,36 +50,29 @@ def _difference(a: Any, b: Any) -> Any:
     return float(b.value) - float(a.value)
 
 
-def fmt_value(v: Any, digits: int = 4) -> str:
-    """Human format: 4 significant digits, ints as ints, booleans yes/no."""
+def _text(v: Any, missing: str, true_false: tuple[str, str], real: Callable[[float], str]) -> str:
+    """A value as text: `missing` for None and non-finite numbers, booleans as `true_false`, ints as
+    ints, other finite numbers through `real`, anything else str()."""
     if v is None:
-        return "n/a"
+        return missing
     if isinstance(v, (bool, np.bool_)):
-        return "yes" if v else "no"
+        return true_false[0] if v else true_false[1]
     if isinstance(v, (int, np.integer)):
         return str(int(v))
     if is_number(v):
         f = float(v)
-        if not math.isfinite(f):
-            return "n/a"
-        if f == 0.0:
-            return "0"
-        return f"{f:.{digits}g}"
+        return real(f) if math.isfinite(f) else missing
     return str(v)
+
+
+def fmt_value(v: Any, digits: int = 4) -> str:
+    """Human format: 4 significant digits, ints as ints, booleans yes/no."""
+    return _text(v, "n/a", ("yes", "no"), lambda f: "0" if f == 0.0 else f"{f:.{digits}g}")
 
 
 def _csv_value(v: Any) -> str:
     """Machine format: full precision (repr), deterministic."""
-    if v is None:
-        return ""
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if is_number(v):
-        f = float(v)
-        return repr(f) if math.isfinite(f) else ""
-    return str(v)
+    return _text(v, "", ("true", "false"), repr)
 
 
 def _fmt_difference(d: Any) -> str:
