@@ -194,7 +194,11 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
-    if args.what == "scenario":
+    if args.what == "trajectory":
+        from vdm_traffic.schema import markdown_table
+
+        print(markdown_table())
+    elif args.what == "scenario":
         from vdm_traffic.scenario import scenario_schema
 
         print(json.dumps(scenario_schema(), indent=2))
@@ -268,8 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", help="a batch, compare or run output directory")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("schema", help="print the JSON schema of a file format")
-    p.add_argument("what", choices=["scenario", "vehicle"])
+    p = sub.add_parser("schema", help="print the JSON schema of a file format, or the trajectory columns")
+    p.add_argument("what", choices=["scenario", "vehicle", "trajectory"])
     p.set_defaults(func=_cmd_schema)
     return parser
 
@@ -281,9 +285,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as err:
         print(f"vdm-traffic: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         print("vdm-traffic: interrupted", file=sys.stderr)
-        return 130
+        return getattr(err, "exit_code", 130)
+    except BrokenPipeError:  # `... | head`: the reader has gone; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":
