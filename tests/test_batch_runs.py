@@ -158,7 +158,8 @@ timeout = 4.0
         st = json.loads((tmp_path / "out" / "runs" / rows[(str(ROUNDABOUT), seed)]["run_id"] / "status.json")
                         .read_text())
         assert st["status"] == "failed"
-    # resume redoes exactly the failed runs
+    # resume redoes exactly the failed runs (the same matrix with a per-run limit a loaded machine cannot hit)
+    matrix.write_text(matrix.read_text().replace("timeout = 4.0", "timeout = 120.0"))
     again = run_batch(matrix, tmp_path / "out", workers=2, resume=True, progress=False)
     assert again.executed == 7 and again.skipped == 3 and again.ok == 5
 

@@ -4,7 +4,7 @@
 are imported on first use, so `import vdm_traffic` does not load SUMO.
 """
 
-__version__ = "0.1.0"
+from vdm_traffic._version import __version__
 __all__ = ["DynamicVehicles", "Simulation", "__version__"]
 
 

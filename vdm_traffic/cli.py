@@ -11,7 +11,7 @@ from vdm_traffic._toml import tomllib
 from pathlib import Path
 from typing import Any, Sequence
 
-from vdm_traffic import __version__
+from vdm_traffic._version import __version__
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
 from vdm_traffic.errors import InputError, check_out_dir
 

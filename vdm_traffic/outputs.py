@@ -4,19 +4,29 @@ from __future__ import annotations
 
 import platform
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from vdm_traffic import __version__
+from vdm_traffic._version import __version__
 from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
 from vdm_traffic.recording import rows_of, table_columns, write_fcd, write_json, write_table
 
-if TYPE_CHECKING:
-    from vdm_traffic.plugin import DynamicVehicles
 
 
-def run_summary(plugin: "DynamicVehicles", failure: str | None = None, sumo_log: Path | None = None,
+class Recorded(Protocol):
+    """What a run's files are made of (`plugin.DynamicVehicles` has it)."""
+
+    agents: dict[str, Any]  # id -> agent with .status, .vehicle, .collisions, .mp
+    events: list[dict[str, Any]]
+    recorder: Any  # recording.Recorder
+    dt: float
+    driver: Any  # DriverConfig
+    sumo_version: str | None
+    steps: int
+
+
+def run_summary(plugin: Recorded, failure: str | None = None, sumo_log: Path | None = None,
                 columns: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """The per-ego part of summary.json (end reasons, times, the full metric set) and the events."""
     cols = columns if columns is not None else table_columns(plugin.recorder.table())
@@ -56,7 +66,7 @@ def write_unstarted(scenario: Any, out_dir: Path, meta: dict[str, Any], failure:
     return _write_summary(summary, out_dir)
 
 
-def write_run_files(plugin: "DynamicVehicles", out_dir: Path, meta: dict[str, Any], failure: str | None,
+def write_run_files(plugin: Recorded, out_dir: Path, meta: dict[str, Any], failure: str | None,
                     sumo_log: Path | None) -> dict[str, Any]:
     """Write the run's files; summary.json last (its presence says the others are complete)."""
     table = plugin.recorder.table()

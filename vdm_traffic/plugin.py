@@ -28,19 +28,16 @@ import warnings
 from pathlib import Path
 from typing import Any, Mapping, Union
 
-from vdm_traffic.agents import DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo
+from vdm_traffic.agents import DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo, act_batch
 from vdm_traffic.driver.driver import DriverConfig
 from vdm_traffic.errors import one_line
 from vdm_traffic.outputs import run_summary, write_run_files
 from vdm_traffic.recording import Recorder
 from vdm_traffic.sumo.adapter import StepEvents, StepListener, Sumo, SumoError
-from vdm_traffic.vehicle.integrate import step as vehicle_step
 from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset
-from vdm_traffic.vehicle.state import Controls, Forces, Road, stack_fields, stack_params, stack_states, unstack_state
+from vdm_traffic.vehicle.state import Controls
 
-# numpy's per-call cost makes a batch step (with stacking and unstacking) cost ~1 ms + 9 us per
-# ego, one float-kernel step ~20 us (0.1 s step of 5 substeps): the batch wins from about 80 egos
-BATCH_MIN_EGOS = 80
+BATCH_MIN_EGOS = 80  # dynamic egos from which one numpy batch beats per-ego float kernels (agents.act_batch)
 VehicleLike = Union[str, Path, VehicleParams]  # a preset name, a parameter file, or parameters
 
 
@@ -50,6 +47,13 @@ def vehicle_params(vehicle: VehicleLike) -> VehicleParams:
     if isinstance(vehicle, Path) or str(vehicle).endswith(".toml"):
         return load_params(Path(vehicle))
     return load_preset(str(vehicle))
+
+
+def checked_controls(vid: str, throttle: float, brake: float, steer: float) -> Controls:
+    for name, value, lo in (("throttle", throttle, 0.0), ("brake", brake, 0.0), ("steer", steer, -1.0)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= 1.0):
+            raise ValueError(f"set_controls({vid!r}): {name} must be in [{lo:g}, 1], got {value!r}")
+    return Controls(float(throttle), float(brake), float(steer))
 
 
 class DynamicVehicles(StepListener):
@@ -72,7 +76,8 @@ class DynamicVehicles(StepListener):
         self.steps = 0
         self.hold = False  # True: the next listener call records but moves nothing (the run's last step)
         self._stacked: dict[tuple[str, ...], Any] = {}
-        self._warn_about_options()
+        for message in self.sumo.option_warnings():
+            warnings.warn(message, stacklevel=2)
         for vid, vehicle in (vehicles or {}).items():
             self.add(vid, vehicle)
 
@@ -123,37 +128,14 @@ class DynamicVehicles(StepListener):
             elif not self.hold:
                 driving.append(agent)
         if self.dynamic and len(driving) >= BATCH_MIN_EGOS:
-            self._act_batch(driving, t)
+            for vid, err in act_batch(driving, self.sumo, t, self._stacked):
+                self._end(vid, f"error: {one_line(err)}", t, remove=True)
             return
         for agent in driving:
             try:
                 agent.act(self.sumo, t)
             except (SumoError, ArithmeticError, ValueError) as err:
                 self._end(agent.id, f"error: {one_line(err)}", t, remove=True)
-
-    def _act_batch(self, agents: list[DynamicEgo], t: float) -> None:
-        """The vehicle models of many egos as one numpy batch (same physics, one call per substep set)."""
-        key = tuple(a.id for a in agents)
-        params = self._stacked.get(key)
-        if params is None:
-            params = self._stacked[key] = stack_params([a.mp for a in agents])
-        first = agents[0]
-        h = self.dt / first.control_steps
-        for a in agents:
-            a.begin_step()
-        for j in range(first.control_steps):
-            for a in agents:
-                a.decide(t, j)
-            states, forces = vehicle_step(stack_states([a.state for a in agents]),
-                                          stack_fields(Controls, [a.controls for a in agents]), params,
-                                          stack_fields(Road, [a.road for a in agents]), h, self.driver.max_substep)
-            for i, a in enumerate(agents):
-                a.state, a.forces = unstack_state(states, i), Forces(*(float(f[i]) for f in forces))
-        for a in agents:
-            try:
-                a.push(self.sumo, t)
-            except SumoError as err:
-                self._end(a.id, f"error: {one_line(err)}", t, remove=True)
 
     # -- the user's handles ------------------------------------------------------------------
     def add(self, vid: str, vehicle: VehicleLike = "midsize-sedan") -> None:
@@ -182,10 +164,7 @@ class DynamicVehicles(StepListener):
         agent = self._agent(vid)
         if not isinstance(agent, DynamicEgo) or agent.status.phase != "active":
             raise ValueError(f"vehicle {vid!r} is not driven by the model now ({agent.status.phase})")
-        for name, value, lo in (("throttle", throttle, 0.0), ("brake", brake, 0.0), ("steer", steer, -1.0)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= 1.0):
-                raise ValueError(f"set_controls({vid!r}): {name} must be in [{lo:g}, 1], got {value!r}")
-        agent.override(self.sumo, self.sumo.time, Controls(float(throttle), float(brake), float(steer)))
+        agent.override(self.sumo, self.sumo.time, checked_controls(vid, throttle, brake, steer))
 
     def state(self, vid: str) -> EgoSnapshot:
         """The model state at the end of the coming step (where SUMO shows the car after the next
@@ -212,7 +191,6 @@ class DynamicVehicles(StepListener):
 
     def summary(self, failure: str | None = None, sumo_log: Path | None = None) -> dict[str, Any]:
         return run_summary(self, failure, sumo_log)
-
     def write(self, out_dir: str | Path, meta: Mapping[str, Any] | None = None, failure: str | None = None,
               sumo_log: Path | None = None) -> dict[str, Any]:
         """trajectory.parquet, fcd.xml and summary.json into out_dir, as `vdm-traffic run` writes
@@ -235,13 +213,3 @@ class DynamicVehicles(StepListener):
         if remove:
             self.sumo.remove(vid)
         self.agents[vid].end(reason, t)
-
-    def _warn_about_options(self) -> None:
-        action = self.sumo.option("collision.action")
-        if action and action not in ("warn", "remove"):
-            warnings.warn(f"SUMO runs with --collision.action {action}: collisions of the plug-in's vehicles are not "
-                          "reported (use warn)", stacklevel=3)
-        if self.sumo.option("collision.check-junctions") in ("false", "0"):
-            warnings.warn("SUMO runs with --collision.check-junctions false: collisions inside junctions are not "
-                          "detected", stacklevel=3)
-

@@ -35,6 +35,7 @@ if not _USER_SET:
     del os.environ["LIBSUMO_AS_TRACI"]  # a user's later `import traci` must get the socket client
 
 from vdm_traffic.sumo.convert import sumo_angle, yaw_from_sumo_angle  # noqa: E402
+from vdm_traffic.sumo.network import SumoNetwork  # noqa: E402
 
 KEEP_ROUTE_EXACT = 3  # moveToXY: bit 0 = stay on the route's edges, bit 1 = keep the exact x, y
 SPEED_MODE_CAR_FOLLOWING = 31  # safe speed, accel/decel limits, right of way, red lights: the intention
@@ -43,7 +44,6 @@ LCA_STAY, LCA_LEFT, LCA_RIGHT = 1, 2, 4
 LCA_BLOCKED = 512 | 1024 | 2048 | 4096 | 8192 | 16384  # blocked by leader/follower, overlapping, no space
 LCA_URGENT = 256
 LCA_STRATEGIC = 8
-JUNCTION_LANE_LENGTH = 10.0  # m: shorter normal lanes count as part of the junction around them
 
 
 class SumoError(Exception):
@@ -142,20 +142,16 @@ def start_sumo(args: Sequence[str], gui: bool = False, label: str = "vdm") -> "S
     return Sumo(libsumo, owned=True)
 
 
-class Sumo:
+class SumoSession(SumoNetwork):
     """One running SUMO, through whichever TraCI API it was started with: the libsumo module, the
-    traci module (its current connection) or a `traci.Connection`. `owned`: close() closes SUMO."""
+    traci module (its current connection) or a `traci.Connection`: its lifecycle, steps, events,
+    options and listeners. `owned`: close() closes SUMO."""
 
     def __init__(self, sim: Any, owned: bool = False) -> None:
+        super().__init__(sim)
         self._sim = sim
         self._v = sim.vehicle
-        self._lane = sim.lane
         self._error = TRACI_ERRORS
-        self._shapes: dict[str, tuple[tuple[float, float], ...]] = {}
-        self._links: dict[str, tuple[tuple[str, str], ...]] = {}
-        self._lane_edge: dict[str, str] = {}
-        self._lane_count: dict[str, int] = {}
-        self._lengths: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
         self._listeners: list[int] = []
         self._move_pending = False  # a moveToXY since the last step
@@ -181,7 +177,7 @@ class Sumo:
             except Exception:  # noqa: BLE001 - closing a crashed SUMO must not mask the real error
                 pass
 
-    def __enter__(self) -> "Sumo":
+    def __enter__(self) -> "SumoSession":
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -221,6 +217,17 @@ class Sumo:
         except self._error:
             return ""
 
+    def option_warnings(self) -> list[str]:
+        """What in SUMO's options works against vehicles moved by moveToXY."""
+        out = []
+        action = self.option("collision.action")
+        if action and action not in ("warn", "remove"):
+            out.append(f"SUMO runs with --collision.action {action}: collisions of moved vehicles are not reported "
+                       "(use warn)")
+        if self.option("collision.check-junctions") in ("false", "0"):
+            out.append("SUMO runs with --collision.check-junctions false: collisions inside junctions are not detected")
+        return out
+
     def add_listener(self, listener: StepListener) -> int:
         listener_id = self._sim.addStepListener(listener)
         self._listeners.append(listener_id)
@@ -231,6 +238,14 @@ class Sumo:
 
     def exists(self, veh: str) -> bool:
         return veh in self._v.getIDList()
+
+    def version(self) -> str:
+        return str(self._sim.getVersion()[1])
+
+
+class Sumo(SumoSession):
+    """A running SUMO and its vehicles: insertion, handover to and from the model, per-step reads
+    and writes (model frame and units)."""
 
     def add_vehicle(self, veh: str, edges: Sequence[str], depart: float, type_id: str,
                     depart_lane: str = "best", depart_speed: str = "max") -> None:
@@ -348,45 +363,3 @@ class Sumo:
             self._v.remove(veh)
         except self._error:
             pass
-
-    # -- static network geometry (cached: the network does not change during a run) --------
-    def lane_shape(self, lane: str) -> tuple[tuple[float, float], ...]:
-        shape = self._shapes.get(lane)
-        if shape is None:
-            shape = self._shapes[lane] = tuple((float(p[0]), float(p[1])) for p in self._lane.getShape(lane))
-        return shape
-
-    def lane_length(self, lane: str) -> float:
-        length = self._lengths.get(lane)
-        if length is None:
-            length = self._lengths[lane] = float(self._lane.getLength(lane))
-        return length
-
-    def lane_links(self, lane: str) -> tuple[tuple[str, str], ...]:
-        """(next lane, internal via lane or '') for each link leaving `lane`."""
-        links = self._links.get(lane)
-        if links is None:
-            links = self._links[lane] = tuple((str(link[0]), str(link[4])) for link in self._lane.getLinks(lane))
-        return links
-
-    def lane_edge(self, lane: str) -> str:
-        edge = self._lane_edge.get(lane)
-        if edge is None:
-            edge = self._lane_edge[lane] = self._lane.getEdgeID(lane)
-        return edge
-
-    def edge_lane_count(self, edge: str) -> int:
-        n = self._lane_count.get(edge)
-        if n is None:
-            n = self._lane_count[edge] = self._sim.edge.getLaneNumber(edge)
-        return n
-
-    def in_junction(self, lane: str) -> bool:
-        """On a junction-internal lane, or a normal lane shorter than JUNCTION_LANE_LENGTH (OSM-derived
-        nets split junction clusters into such connector lanes)."""
-        if lane.startswith(":"):
-            return True
-        return bool(lane) and self.lane_length(lane) < JUNCTION_LANE_LENGTH
-
-    def version(self) -> str:
-        return str(self._sim.getVersion()[1])
