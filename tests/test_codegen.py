@@ -10,7 +10,8 @@ from hypothesis import given, settings, strategies as st
 from vdm_traffic.vehicle import codegen
 from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.codegen import Sym, TraceOps, compile_kernel, float_kernel
-from vdm_traffic.vehicle.integrate import step, step_generic, stepper, substeps
+from vdm_traffic.vehicle.integrate import step_generic, substeps
+from vdm_traffic.vehicle.model import step, stepper
 from vdm_traffic.vehicle.params import load_preset, preset_names, with_overrides
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
 

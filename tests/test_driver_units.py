@@ -108,7 +108,7 @@ def test_lane_change_wish_decoding():
 
 
 def test_pedals_for_force_invert_the_wheel_forces(sedan_mp):
-    from vdm_traffic.driver.longitudinal import pedals_for_force
+    from vdm_traffic.vehicle.inverse import pedals_for_force
     from vdm_traffic.vehicle.backend import FloatOps
     from vdm_traffic.vehicle.dynamics import max_drive_force
     full = max_drive_force(20.0, 3, sedan_mp, FloatOps)

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import vehicle
-from vdm_traffic.vehicle.integrate import step
+from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.params import load_preset, with_overrides
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
 

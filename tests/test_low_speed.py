@@ -9,7 +9,7 @@ import pytest
 
 from vdm_traffic.maneuvers import simulate
 from vdm_traffic.vehicle.dynamics import derivatives, kinematic_derivatives
-from vdm_traffic.vehicle.integrate import step
+from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState
 
 REST = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)

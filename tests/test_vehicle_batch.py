@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vdm_traffic.vehicle.dynamics import derivatives
-from vdm_traffic.vehicle.integrate import step
+from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.params import load_preset, preset_names
 from vdm_traffic.vehicle.state import (Controls, Road, VehicleState, compile_params, stack_fields, stack_params, stack_states,
                                        unstack_state)

@@ -15,7 +15,8 @@ import time
 import numpy as np
 
 from vdm_traffic.vehicle.backend import FloatOps
-from vdm_traffic.vehicle.integrate import step, step_generic, substeps
+from vdm_traffic.vehicle.integrate import step_generic, substeps
+from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.params import load_preset
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
 

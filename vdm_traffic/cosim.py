@@ -27,8 +27,7 @@ import numpy as np
 
 from vdm_traffic import __version__
 from vdm_traffic.errors import one_line
-from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
-from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
+from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive)
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
@@ -38,7 +37,9 @@ from vdm_traffic.sumo.adapter import EgoReading, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
 from vdm_traffic.vehicle.backend import FloatOps, clip
 from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm
-from vdm_traffic.vehicle.integrate import step as vehicle_step, stepper, substeps
+from vdm_traffic.vehicle.integrate import substeps
+from vdm_traffic.vehicle.inverse import road_load, understeer_gradient
+from vdm_traffic.vehicle.model import KinematicBicycle, step as vehicle_step, stepper
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params,
                                        stack_fields, stack_params, stack_states, unstack_state)
 
@@ -437,14 +438,12 @@ class CoSimulation:
         road = self._road(run, r.edge)
         gear = gear_for_speed(v, mp)
         f_aero, f_roll, f_grade = road_load(v, mp, road)
-        need = required_force(v, a, mp, road)  # the inverse model, as the driver uses it
-        throttle, brake = pedals_for_force(need, v, gear, mp)
-        throttle, brake = min(throttle, 1.0), min(brake, 1.0)
-        f_drive, f_brake = max(need, 0.0), max(-need, 0.0)
-        delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
+        inv = KinematicBicycle(mp).inverse(v, a, yaw_rate, road, gear)  # the inverse model, as the driver uses it
+        throttle, brake = min(inv.throttle, 1.0), min(inv.brake, 1.0)
+        f_drive, f_brake = max(inv.force, 0.0), max(-inv.force, 0.0)
         ay = v * yaw_rate
         rpm = engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps)
-        return (x, y, r.z, r.yaw, v, 0.0, yaw_rate, a, ay, throttle, brake, delta / mp.max_steer, delta, gear + 1,
+        return (x, y, r.z, r.yaw, v, 0.0, yaw_rate, a, ay, throttle, brake, inv.steer, inv.wheel_angle, gear + 1,
                 rpm, f_drive, f_brake, f_aero, f_roll, f_grade, mp.mass * ay * mp.lr / mp.wheelbase,
                 mp.mass * ay * mp.lf / mp.wheelbase)
 

@@ -17,7 +17,9 @@ import numpy as np
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
 from vdm_traffic.vehicle.dynamics import derivatives
-from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP, step
+from vdm_traffic.vehicle.gearbox import gear_for_speed
+from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP
+from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState
 from vdm_traffic.errors import InputError
 
@@ -36,14 +38,6 @@ class ManeuverResult:
     name: str
     table: dict[str, np.ndarray]
     summary: dict[str, Any]
-
-
-def gear_for_speed(v: float, mp: ModelParams) -> int:
-    """The gear an automatic holds when cruising at v (0 = first): the highest one above the downshift rpm."""
-    gear = mp.top_gear
-    while gear > 0 and mp.ratios[gear] * v / mp.wheel_radius < mp.omega_down:
-        gear -= 1
-    return gear
 
 
 def simulate(

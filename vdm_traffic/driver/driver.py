@@ -91,11 +91,6 @@ def lane_change_offset(lc: LaneChange | None, s: float) -> float:
     return lc.initial_offset * (1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u))
 
 
-def understeer_gradient(mp: ModelParams) -> float:
-    """K = m/L (l_r/C_f - l_f/C_r) [rad/(m/s^2)] of the linear model: the driver knows its car."""
-    return mp.mass / mp.wheelbase * (mp.lr / mp.c_front - mp.lf / mp.c_rear)
-
-
 class Actuation(NamedTuple):
     controls: Controls
     memory: DriverMemory

@@ -1,8 +1,8 @@
 """Longitudinal control: inverse-vehicle-model feedforward plus PI feedback on speed.
 
-The force the wanted acceleration needs is computed from the same force terms as the
-model (mass, aero, rolling, grade; design note section 2) and mapped to throttle through
-the full-load wheel force of the current gear, or to brake through the brake force.
+The pedals for the wanted acceleration come from the vehicle layer's inverse model
+(`vehicle/inverse.py`: the model's own force terms, mapped to throttle through the full-load
+wheel force of the current gear, or to brake through the brake force).
 """
 
 from __future__ import annotations
@@ -11,10 +11,9 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from vdm_traffic.vehicle.backend import FloatOps, rate_limit
-from vdm_traffic.vehicle.dynamics import max_drive_force
-from vdm_traffic.vehicle.state import GRAVITY, ModelParams, Road
-import math
+from vdm_traffic.vehicle.backend import rate_limit
+from vdm_traffic.vehicle.inverse import pedals_for_force, required_force
+from vdm_traffic.vehicle.state import ModelParams, Road
 
 
 class LongitudinalGains(BaseModel):
@@ -36,27 +35,6 @@ class LongitudinalCommand(NamedTuple):
     brake: float
     integral: float  # controller state: integral of the speed error, m/s * s, carried to the next call
     accel: float  # m/s^2, the acceleration commanded (for the jerk limit of the next call)
-
-
-def road_load(v: float, mp: ModelParams, road: Road) -> tuple[float, float, float]:
-    """(F_aero, F_roll, F_grade) [N] at speed v: 0.5 rho A C_d v^2, f_r m g cos(alpha), m g sin(alpha)."""
-    weight = mp.mass * GRAVITY
-    return mp.aero * v * v, mp.rolling * weight * math.cos(road.grade), weight * math.sin(road.grade)
-
-
-def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float:
-    """Wheel force [N] giving `accel` at speed v: m a + F_aero + F_roll + F_grade (inverse model)."""
-    f_aero, f_roll, f_grade = road_load(v, mp, road)
-    return mp.mass * accel + f_aero + f_roll + f_grade
-
-
-def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams) -> tuple[float, float]:
-    """(throttle, brake) giving wheel force `force` [N] at speed v in `gear`, not yet clipped to 1:
-    through the full-load wheel force, or the full-brake force (throttle 1 when no drive force exists)."""
-    if force >= 0.0:
-        drive_max = max_drive_force(v, gear, mp, FloatOps)
-        return (force / drive_max if drive_max > 0.0 else 1.0), 0.0
-    return 0.0, -force / mp.brake_force
 
 
 def longitudinal_command(

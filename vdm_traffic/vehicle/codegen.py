@@ -26,6 +26,8 @@ import math
 from typing import Any, Callable
 
 from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.dynamics import forces_of, make_rates, step_constants
+from vdm_traffic.vehicle.integrate import advance
 from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState
 
 STATE_NAMES = VehicleState._fields
@@ -202,9 +204,6 @@ class _Emitter:
 
 
 def _source(params: ModelParams, kinematic: bool) -> tuple[str, dict[str, Any]]:
-    from vdm_traffic.vehicle.dynamics import forces_of, make_rates, step_constants
-    from vdm_traffic.vehicle.integrate import advance
-
     state = [Sym("input", name=n, varying=True) for n in STATE_NAMES]
     inv = {n: Sym("input", name=n) for n in INVARIANT_INPUTS}
     controls = Controls(*(inv[n] for n in Controls._fields))

@@ -62,8 +62,44 @@ def max_drive_force(vx: Any, gear: Any, mp: ModelParams, xp: Ops) -> Any:
     return mp.efficiency * ratio / mp.wheel_radius * full_load_torque(ratio * vx / mp.wheel_radius, mp, xp)
 
 
-def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic: bool) -> tuple:
+class StepConstants(NamedTuple):
     """What `make_rates` needs that is fixed while controls and road are held (one outer step)."""
+
+    drive_gain: Any  # u_t eta / r_w: F_drive = drive_gain * G * T_e, 1/m
+    grip: Any  # mu m g cos(alpha), N: the friction limit of the longitudinal force
+    resist: Any  # F_brake + F_roll + F_grade, N
+    cf_delta: Any  # C_f delta, N
+    bank_accel: Any  # g sin(phi), m/s^2
+    rkin_per_v: Any  # tan(delta) / L: kinematic yaw rate per m/s, 1/m
+    kinematic: bool  # the kinematic bicycle (blend weight 0)
+    saturating: bool  # some vehicle has friction-limited tires
+    grip_front: Any  # mu F_z of the front axle (static load m g cos(alpha) l_r / L), N
+    grip_rear: Any  # mu F_z of the rear axle, N
+    f_brake: Any  # N, for the force breakdown
+    f_roll: Any
+    f_grade: Any
+
+
+class Rates(NamedTuple):
+    """One evaluation of the right-hand side (`make_rates`) at (v_x, v_y, r, gear)."""
+
+    dvx: Any  # m/s^2
+    dvy: Any  # m/s^2
+    dr: Any  # rad/s^2
+    j11: Any  # J = d(v_y', r')/d(v_y, r) of the linear tires, for the implicit integrator
+    j12: Any
+    j21: Any
+    j22: Any
+    next_gear: Any  # the gear after the automatic's shift decision
+    f_drive: Any  # N
+    f_aero: Any  # N
+    f_yf: Any  # N, front axle lateral force
+    f_yr: Any  # N
+    omega_wheel: Any  # G v_x / r_w, rad/s: the engine speed with the clutch closed
+
+
+def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic: bool) -> StepConstants:
+    """The `StepConstants` of controls c on road for the vehicle mp."""
     delta = mp.max_steer * c.steer
     mu = xp.where(road.mu > 0.0, road.mu, mp.mu)
     weight = mp.mass * GRAVITY
@@ -73,27 +109,28 @@ def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic:
     f_roll = mp.rolling * normal
     f_grade = weight * xp.sin(road.grade)
     saturating = mp.saturating > 0.0 if xp is FloatOps else bool(np.any(np.asarray(mp.saturating) > 0.0))
-    return (
-        c.throttle * mp.efficiency / mp.wheel_radius, grip, f_brake + f_roll + f_grade, mp.c_front * delta,
-        GRAVITY * xp.sin(road.bank), xp.tan(delta) / mp.wheelbase, kinematic, saturating,
-        grip * mp.lr / mp.wheelbase, grip * mp.lf / mp.wheelbase,
-        f_brake, f_roll, f_grade,  # for the force breakdown
+    return StepConstants(
+        drive_gain=c.throttle * mp.efficiency / mp.wheel_radius, grip=grip, resist=f_brake + f_roll + f_grade,
+        cf_delta=mp.c_front * delta, bank_accel=GRAVITY * xp.sin(road.bank), rkin_per_v=xp.tan(delta) / mp.wheelbase,
+        kinematic=kinematic, saturating=saturating, grip_front=grip * mp.lr / mp.wheelbase,
+        grip_rear=grip * mp.lf / mp.wheelbase, f_brake=f_brake, f_roll=f_roll, f_grade=f_grade,
     )
 
 
-def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, Any], tuple]:
-    """The per-substep right-hand side for parameters mp and the constants k of one outer step.
-
-    Returns f(vx, vy, r, gear) -> (vx', vy', r', J11, J12, J21, J22, next_gear,
-    F_drive, F_aero, F_yf, F_yr, omega_wheel), J = d(vy', r')/d(vy, r) for the linear tires.
-    A closure, so the substep loop pays no per-call unpacking of the constants.
-    """
-    (ratios, inv_rw, tq_w, tq_t, tq_s, aero, v_blend, inv_blend, cf, cr, lf, lr, inv_m, inv_iz, inv_tau,
-     cfr_m, cross_m, cross_iz, rot_iz, w_up, w_down, top_gear, sat_mask) = mp.kernel
-    (thr, grip, resist, cf_delta, bank_acc, rkin_per_v, kinematic, saturating, grip_f, grip_r, _, _, _) = k
+def make_rates(mp: ModelParams, k: StepConstants, xp: Ops) -> Callable[[Any, Any, Any, Any], Rates]:
+    """The per-substep right-hand side f(vx, vy, r, gear) -> Rates for parameters mp and the
+    constants k of one outer step. A closure, so the substep loop pays no per-call lookups."""
+    p = mp.kernel
+    ratios, inv_rw, aero, v_blend, inv_blend = p.ratios, p.inv_wheel_radius, p.aero, p.blend_speed, p.inv_blend_width
+    tq_w, tq_t, tq_s = p.torque_omega, p.torque_table, p.torque_slope
+    cf, cr, lf, lr, inv_m, inv_iz, inv_tau = p.c_front, p.c_rear, p.lf, p.lr, p.inv_mass, p.inv_inertia_z, p.inv_relax_time
+    cfr_m, cross_m, cross_iz, rot_iz = p.cornering_per_mass, p.cross_per_mass, p.cross_per_inertia, p.rotation_per_inertia
+    w_up, w_down, top_gear, sat_mask = p.omega_up, p.omega_down, p.top_gear, p.saturating
+    thr, grip, resist, cf_delta, bank_acc = k.drive_gain, k.grip, k.resist, k.cf_delta, k.bank_accel
+    rkin_per_v, kinematic, saturating, grip_f, grip_r = k.rkin_per_v, k.kinematic, k.saturating, k.grip_front, k.grip_rear
     take, maximum, minimum, where, interp, tanh = xp.take, xp.maximum, xp.minimum, xp.where, xp.interp, xp.tanh
 
-    def rates(vx: Any, vy: Any, r: Any, gear: Any) -> tuple:
+    def rates(vx: Any, vy: Any, r: Any, gear: Any) -> Rates:
         ratio = take(ratios, gear)
         omega = ratio * vx * inv_rw  # engine speed if the clutch is closed; below idle the table gives T(idle)
         f_drive = minimum(thr * ratio * interp(omega, tq_w, tq_t, tq_s), grip)
@@ -123,8 +160,8 @@ def make_rates(mp: ModelParams, k: tuple, xp: Ops) -> Callable[[Any, Any, Any, A
         kw = w * inv_vs
         # automatic gearbox: up above w_up, down below w_down (w_down < w_up: hysteresis)
         next_gear = where(omega > w_up, minimum(gear + 1, top_gear), where(omega < w_down, maximum(gear - 1, 0), gear))
-        return (dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
-                next_gear, f_drive, f_aero, f_yf, f_yr, omega)
+        return Rates(dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
+                     next_gear, f_drive, f_aero, f_yf, f_yr, omega)
 
     return rates
 
@@ -134,11 +171,11 @@ def engine_rpm(omega_wheel: Any, mp: ModelParams, xp: Ops) -> Any:
     return xp.maximum(omega_wheel, mp.omega_idle) * RAD_S_TO_RPM
 
 
-def forces_of(out: tuple, k: tuple, mp: ModelParams, yaw_rate: Any, vx: Any, vy: Any, xp: Ops) -> Forces:
+def forces_of(out: Rates, k: StepConstants, mp: ModelParams, yaw_rate: Any, vx: Any, vy: Any, xp: Ops) -> Forces:
     """The force breakdown of one `rates` evaluation `out` at (yaw_rate, vx, vy)."""
-    rpm = engine_rpm(out[12], mp, xp)
-    return Forces(out[8], k[-3], out[9], k[-2], k[-1], out[10], out[11], rpm,
-                  out[0] - yaw_rate * vy, out[1] + yaw_rate * vx)
+    return Forces(drive=out.f_drive, brake=k.f_brake, aero=out.f_aero, roll=k.f_roll, grade=k.f_grade,
+                  lateral_front=out.f_yf, lateral_rear=out.f_yr, engine_rpm=engine_rpm(out.omega_wheel, mp, xp),
+                  ax=out.dvx - yaw_rate * vy, ay=out.dvy + yaw_rate * vx)
 
 
 def _derivatives(s: VehicleState, c: Controls, mp: ModelParams, road: Road, kinematic: bool):
@@ -147,7 +184,7 @@ def _derivatives(s: VehicleState, c: Controls, mp: ModelParams, road: Road, kine
     out = make_rates(mp, k, xp)(s.vx, s.vy, s.yaw_rate, s.gear)
     cy, sy = xp.cos(s.yaw), xp.sin(s.yaw)
     dx, dy = s.vx * cy - s.vy * sy, s.vx * sy + s.vy * cy
-    return StateDerivative(dx, dy, s.yaw_rate, out[0], out[1], out[2]), forces_of(out, k, mp, s.yaw_rate, s.vx, s.vy, xp)
+    return StateDerivative(dx, dy, s.yaw_rate, out.dvx, out.dvy, out.dr), forces_of(out, k, mp, s.yaw_rate, s.vx, s.vy, xp)
 
 
 def derivatives(
@@ -170,4 +207,4 @@ def lateral_jacobian(
     """Analytic d(v_y', r')/d(v_y, r) used by the implicit integrator (linear tires)."""
     xp = ops_for(state.vx)
     out = make_rates(params, step_constants(controls, params, road, xp, False), xp)(state.vx, state.vy, state.yaw_rate, state.gear)
-    return out[3], out[4], out[5], out[6]
+    return out.j11, out.j12, out.j21, out.j22

@@ -10,8 +10,9 @@ Per substep h (<= max_substep, default 10 ms):
 - pose: trapezoidal on yaw, midpoint velocities and heading for x, y.
 One derivative evaluation per substep. The outer step only sets how many substeps are
 taken, so any step from 0.01 s to 1 s gives the same physics up to integration error.
-Controls and road are held over the outer step. One vehicle on floats runs a straight-line
-kernel generated from this code (`codegen.py`) with bit-identical results; batches run it as is.
+Controls and road are held over the outer step. This is the generic integrator (floats or
+arrays): batches run it as is, one vehicle on floats runs the straight-line kernel `codegen.py`
+generates from it with bit-identical results (`model.step` picks which).
 """
 
 from __future__ import annotations
@@ -19,9 +20,7 @@ from __future__ import annotations
 import math
 from typing import Any, Callable
 
-from vdm_traffic.vehicle.backend import FloatOps, ops_for
-from vdm_traffic.vehicle.codegen import float_kernel
-from vdm_traffic.vehicle.dynamics import V_REST, Ops, forces_of, make_rates, step_constants
+from vdm_traffic.vehicle.dynamics import V_REST, Ops, Rates, forces_of, make_rates, step_constants
 from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState
 
 DEFAULT_MAX_SUBSTEP = 0.01  # s
@@ -35,11 +34,12 @@ def substeps(dt: float, max_substep: float = DEFAULT_MAX_SUBSTEP) -> int:
     return n if n > 1 else 1  # (builtin max costs more than this whole function otherwise)
 
 
-def advance(rates, xp: Ops, h: Any, x: Any, y: Any, yaw: Any, vx: Any, vy: Any, r: Any, gear: Any) -> tuple:
+def advance(rates: Callable[[Any, Any, Any, Any], Rates], xp: Ops, h: Any, x: Any, y: Any, yaw: Any, vx: Any,
+            vy: Any, r: Any, gear: Any) -> tuple[tuple, Rates]:
     """One substep of h seconds with the rates of `dynamics.make_rates`: (new state tuple, rates output)."""
     half = 0.5 * h
     out = rates(vx, vy, r, gear)
-    dvx, dvy, dr, j11, j12, j21, j22, next_gear = out[:8]
+    dvx, dvy, dr, j11, j12, j21, j22 = out.dvx, out.dvy, out.dr, out.j11, out.j12, out.j21, out.j22
     # (I - h/2 J) d = h f, solved in closed form (2x2)
     a11, a22 = 1.0 - half * j11, 1.0 - half * j22
     a12, a21 = half * j12, half * j21  # off-diagonals with their sign flipped
@@ -55,42 +55,7 @@ def advance(rates, xp: Ops, h: Any, x: Any, y: Any, yaw: Any, vx: Any, vy: Any, 
     u, v = vx + vx1, vy + vy1
     x1 = x + half * (u * c - v * sn)
     y1 = y + half * (u * sn + v * c)
-    return (x1, y1, yaw1, vx1, vy1, r1, next_gear), out
-
-
-def step(
-    state: VehicleState,
-    controls: Controls,
-    params: ModelParams,
-    road: Road,
-    dt: float,
-    max_substep: float = DEFAULT_MAX_SUBSTEP,
-    kinematic: bool = False,
-) -> tuple[VehicleState, Forces]:
-    """Advance `state` by dt seconds; returns the new state and the forces of the last substep.
-
-    One vehicle (floats) runs the kernel generated from this same code (`codegen`), a batch
-    (arrays) runs the code itself.
-    """
-    n = substeps(dt, max_substep)
-    xp = ops_for(state.vx)
-    if xp is FloatOps:
-        return float_kernel(params, kinematic)(*state, *controls, *road, n, dt / n)
-    return step_generic(state, controls, params, road, n, dt / n, kinematic, xp)
-
-
-def stepper(params: ModelParams, dt: float, max_substep: float = DEFAULT_MAX_SUBSTEP,
-            kinematic: bool = False) -> Callable[[VehicleState, Controls, Road], tuple[VehicleState, Forces]]:
-    """`step` of one vehicle (floats) with the parameters and dt fixed, for loops that advance it
-    by the same dt many times: the kernel and the substep count are looked up once."""
-    n = substeps(dt, max_substep)
-    h = dt / n
-    kernel = float_kernel(params, kinematic)
-
-    def step_one(state: VehicleState, controls: Controls, road: Road) -> tuple[VehicleState, Forces]:
-        return kernel(*state, *controls, *road, n, h)
-
-    return step_one
+    return (x1, y1, yaw1, vx1, vy1, r1, out.next_gear), out
 
 
 def step_generic(state: VehicleState, controls: Controls, params: ModelParams, road: Road, n: int, h: Any,

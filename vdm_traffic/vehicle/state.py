@@ -92,17 +92,48 @@ class ModelParams(NamedTuple):
     blend_width: Any
     relax_time: Any
     cog_to_front: Any  # CoG to front bumper, m (lf + front overhang)
-    kernel: Any = None  # parameter-only constants of the substep kernel (see `kernel_constants`)
+    kernel: Any = None  # KernelConstants: parameter-only constants of the substep (see `kernel_constants`)
 
 
-def kernel_constants(mp: ModelParams) -> tuple:
+class KernelConstants(NamedTuple):
     """Parameter-only constants of `dynamics.make_rates`, computed once per vehicle (floats or arrays)."""
+
+    ratios: Any  # total ratio per gear
+    inv_wheel_radius: Any  # 1/m
+    torque_omega: Any  # full-load torque table (see ModelParams)
+    torque_table: Any
+    torque_slope: Any
+    aero: Any  # 0.5 rho A C_d, N s^2/m^2
+    blend_speed: Any  # m/s
+    inv_blend_width: Any  # s/m
+    c_front: Any  # N/rad, axle
+    c_rear: Any
+    lf: Any
+    lr: Any
+    inv_mass: Any  # 1/kg
+    inv_inertia_z: Any  # 1/(kg m^2)
+    inv_relax_time: Any  # 1/s
+    cornering_per_mass: Any  # (C_f + C_r) / m, N/(rad kg)
+    cross_per_mass: Any  # (C_r l_r - C_f l_f) / m
+    cross_per_inertia: Any  # (C_r l_r - C_f l_f) / I_z
+    rotation_per_inertia: Any  # (C_f l_f^2 + C_r l_r^2) / I_z
+    omega_up: Any  # rad/s
+    omega_down: Any
+    top_gear: Any
+    saturating: Any
+
+
+def kernel_constants(mp: ModelParams) -> KernelConstants:
+    """The `KernelConstants` of one vehicle (or a stacked batch)."""
     cf, cr, lf, lr, m, iz = mp.c_front, mp.c_rear, mp.lf, mp.lr, mp.mass, mp.inertia_z
-    return (
-        mp.ratios, 1.0 / mp.wheel_radius, mp.torque_omega, mp.torque_table, mp.torque_slope, mp.aero,
-        mp.blend_speed, 1.0 / mp.blend_width, cf, cr, lf, lr, 1.0 / m, 1.0 / iz, 1.0 / mp.relax_time,
-        (cf + cr) / m, (cr * lr - cf * lf) / m, (cr * lr - cf * lf) / iz, (cf * lf * lf + cr * lr * lr) / iz,
-        mp.omega_up, mp.omega_down, mp.top_gear, mp.saturating,
+    return KernelConstants(
+        ratios=mp.ratios, inv_wheel_radius=1.0 / mp.wheel_radius, torque_omega=mp.torque_omega,
+        torque_table=mp.torque_table, torque_slope=mp.torque_slope, aero=mp.aero, blend_speed=mp.blend_speed,
+        inv_blend_width=1.0 / mp.blend_width, c_front=cf, c_rear=cr, lf=lf, lr=lr, inv_mass=1.0 / m,
+        inv_inertia_z=1.0 / iz, inv_relax_time=1.0 / mp.relax_time, cornering_per_mass=(cf + cr) / m,
+        cross_per_mass=(cr * lr - cf * lf) / m, cross_per_inertia=(cr * lr - cf * lf) / iz,
+        rotation_per_inertia=(cf * lf * lf + cr * lr * lr) / iz, omega_up=mp.omega_up, omega_down=mp.omega_down,
+        top_gear=mp.top_gear, saturating=mp.saturating,
     )
 
 

@@ -1,0 +1,89 @@
+"""Inverse vehicle model: the controls that give a wanted motion (physics only; one vehicle, floats).
+
+Longitudinal: the wheel force a wanted acceleration needs, from the model's own force terms
+(design note section 2),
+    F = m a + F_aero + F_roll + F_grade,
+mapped to throttle through the full-load wheel force of the gear (F_drive = u_t F_max(v, gear)),
+or to brake through the full-brake force T_b / r_w. The friction limit is not applied: a demand
+beyond it shows as a control above 1.
+Lateral: the road-wheel angle for a yaw rate r at speed v. Kinematic bicycle (r = v tan(delta) / L):
+    delta = atan(L r / v);
+the dynamic bicycle adds the steady-state understeer of its linear tires (Rajamani ch. 3,
+steady-state cornering: delta = L / R + K a_y, with a_y = v r):
+    delta = atan(L r / v) + K v r,   K = m / L (l_r / C_f - l_f / C_r).
+Below V_STEER_MIN the yaw rate says nothing about the steering (a car at rest turns its wheels
+freely): the steer is 0 there.
+
+Nothing here is clipped: a value outside the controls' range says the wanted motion is out of
+reach (`model.ControlsSpec.clip` makes it applicable).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.dynamics import max_drive_force
+from vdm_traffic.vehicle.state import GRAVITY, Controls, ModelParams, Road
+
+V_STEER_MIN = 0.5  # m/s: below this the inverse steer is 0
+
+
+class Inverse(NamedTuple):
+    """The controls giving a wanted acceleration and yaw rate at a speed, not clipped."""
+
+    throttle: float  # >= 0; above 1 when the acceleration needs more than full load in this gear
+    brake: float  # >= 0; above 1 when it needs more than full brake
+    steer: float  # normalised (delta / max_steer_angle); outside [-1, 1] beyond the steering lock
+    wheel_angle: float  # delta, rad
+    force: float  # N, the wheel force needed: m a + F_aero + F_roll + F_grade (< 0: braking)
+
+    @property
+    def controls(self) -> Controls:
+        return Controls(self.throttle, self.brake, self.steer)
+
+
+def road_load(v: float, mp: ModelParams, road: Road) -> tuple[float, float, float]:
+    """(F_aero, F_roll, F_grade) [N] at speed v: 0.5 rho A C_d v^2, f_r m g cos(alpha), m g sin(alpha)."""
+    weight = mp.mass * GRAVITY
+    return mp.aero * v * v, mp.rolling * weight * math.cos(road.grade), weight * math.sin(road.grade)
+
+
+def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float:
+    """Wheel force [N] giving `accel` at speed v: m a + F_aero + F_roll + F_grade (inverse model)."""
+    f_aero, f_roll, f_grade = road_load(v, mp, road)
+    return mp.mass * accel + f_aero + f_roll + f_grade
+
+
+def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams) -> tuple[float, float]:
+    """(throttle, brake) giving wheel force `force` [N] at speed v in `gear`, not yet clipped to 1:
+    through the full-load wheel force, or the full-brake force (throttle 1 when no drive force exists)."""
+    if force >= 0.0:
+        drive_max = max_drive_force(v, gear, mp, FloatOps)
+        return (force / drive_max if drive_max > 0.0 else 1.0), 0.0
+    return 0.0, -force / mp.brake_force
+
+
+def understeer_gradient(mp: ModelParams) -> float:
+    """K = m/L (l_r/C_f - l_f/C_r) [rad/(m/s^2)] of the linear model."""
+    return mp.mass / mp.wheelbase * (mp.lr / mp.c_front - mp.lf / mp.c_rear)
+
+
+def wheel_angle_for_yaw_rate(v: float, yaw_rate: float, mp: ModelParams, understeer: float = 0.0) -> float:
+    """Road-wheel angle delta [rad] giving yaw rate r [rad/s] at speed v [m/s]: atan(L r / v) (+ K v r
+    with the understeer gradient K, for the dynamic bicycle); 0 below V_STEER_MIN."""
+    if not v > V_STEER_MIN:
+        return 0.0
+    delta = math.atan(mp.wheelbase * yaw_rate / v)
+    return delta + understeer * v * yaw_rate if understeer else delta
+
+
+def inverse(mp: ModelParams, speed: float, accel: float, yaw_rate: float, road: Road, gear: int,
+            understeer: float = 0.0) -> Inverse:
+    """The controls giving body acceleration `accel` [m/s^2] and yaw rate [rad/s] at `speed` [m/s]
+    in `gear` on `road`; understeer: K [rad/(m/s^2)] of the model's steady state (0: kinematic)."""
+    force = required_force(speed, accel, mp, road)
+    throttle, brake = pedals_for_force(force, speed, gear, mp)
+    delta = wheel_angle_for_yaw_rate(speed, yaw_rate, mp, understeer)
+    return Inverse(throttle, brake, delta / mp.max_steer, delta, force)
