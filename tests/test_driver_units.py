@@ -108,7 +108,7 @@ def test_lane_change_wish_decoding():
 
 
 def test_pedals_for_force_invert_the_wheel_forces(sedan_mp):
-    from vdm_traffic.driver.longitudinal import pedals_for_force
+    from vdm_traffic.vehicle.inverse import pedals_for_force
     from vdm_traffic.vehicle.backend import FloatOps
     from vdm_traffic.vehicle.dynamics import max_drive_force
     full = max_drive_force(20.0, 3, sedan_mp, FloatOps)
@@ -145,6 +145,7 @@ def test_kinematic_rows_record_the_filtered_grade(sedan_mp):
     """SUMO drives: the row's grade force uses the filtered grade, like the dynamic ego's."""
     from vdm_traffic.agents import RoadConditions, SumoDrivenEgo
     from vdm_traffic.sumo.adapter import EgoReading
+    from vdm_traffic.vehicle.model import KinematicBicycle
     from vdm_traffic.vehicle.params import load_preset
 
     class Net:
@@ -154,6 +155,7 @@ def test_kinematic_rows_record_the_filtered_grade(sedan_mp):
     road = RoadConditions.of({}, {}, 0.5, 0.35, 0.1)
     agent = SumoDrivenEgo("ego", load_preset("midsize-sedan"), road, 0.1)
     agent.prev_yaw = None
+    agent.model = KinematicBicycle(agent.mp)
     agent.reading = EgoReading(0.0, 0.0, 0.0, 0.0, 15.0, 0.0, "e_0", 0, "e", 10.0, 0.0, 0.2, 15.0, "", math.nan,
                                math.nan, 0, False, False, 0)
     agent.grade = road.filtered(0.0, agent.reading.slope)

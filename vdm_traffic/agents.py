@@ -18,8 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, understeer_gradient
-from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive
 from vdm_traffic.driver.planner import plan
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.recording import motion_values
@@ -28,7 +27,9 @@ from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
 from vdm_traffic.vehicle.backend import FloatOps, clip
 from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm
-from vdm_traffic.vehicle.integrate import step as vehicle_step, stepper, substeps
+from vdm_traffic.vehicle.integrate import substeps
+from vdm_traffic.vehicle.inverse import road_load, understeer_gradient
+from vdm_traffic.vehicle.model import KinematicBicycle, step as vehicle_step, stepper
 from vdm_traffic.vehicle.params import VehicleParams
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params, stack_fields,
                                        stack_params, stack_states, unstack_state)
@@ -225,6 +226,7 @@ class SumoDrivenEgo(_Agent):
         self.status = EgoStatus("active", None, t, None)
         self.grade = self.road_conditions.clamp(sumo.read(self.id).slope)
         self.prev_yaw: float | None = None
+        self.model = KinematicBicycle(self.mp)
 
     def before_step(self, sumo: Sumo, t: float) -> str | None:
         return self._read(sumo, t, motion=True)
@@ -243,15 +245,13 @@ class SumoDrivenEgo(_Agent):
         road = self.road_conditions.road(self.grade, r.edge)
         gear = gear_for_speed(v, mp)
         f_aero, f_roll, f_grade = road_load(v, mp, road)
-        need = required_force(v, a, mp, road)  # the inverse model, as the driver uses it
-        throttle, brake = pedals_for_force(need, v, gear, mp)
-        delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
+        inv = self.model.inverse(v, a, yaw_rate, road, gear)  # the inverse model, as the driver uses it
         ay = v * yaw_rate
         motion = MotionValues(
-            x=x, y=y, yaw=r.yaw, vx=v, vy=0.0, yaw_rate=yaw_rate, ax=a, ay=ay, throttle=min(throttle, 1.0),
-            brake=min(brake, 1.0), steer=delta / mp.max_steer, delta=delta, gear=gear + 1,
-            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=max(need, 0.0),
-            f_brake=max(-need, 0.0), f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
+            x=x, y=y, yaw=r.yaw, vx=v, vy=0.0, yaw_rate=yaw_rate, ax=a, ay=ay, throttle=min(inv.throttle, 1.0),
+            brake=min(inv.brake, 1.0), steer=inv.steer, delta=inv.wheel_angle, gear=gear + 1,
+            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=max(inv.force, 0.0),
+            f_brake=max(-inv.force, 0.0), f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
             f_yf=mp.mass * ay * mp.lr / mp.wheelbase, f_yr=mp.mass * ay * mp.lf / mp.wheelbase)
         return self._row(sumo, t, motion, False, False)
 
