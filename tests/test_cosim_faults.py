@@ -35,6 +35,17 @@ def test_teleported_ego_ends_the_run_with_the_recording_kept(tmp_path):
     assert (tmp_path / "out" / "fcd.xml").exists()
 
 
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+def test_ego_removed_by_sumo_is_not_an_arrival(tmp_path, mode):
+    """--time-to-teleport.remove: SUMO removes the waiting ego (and lists it among the arrived)."""
+    f = _variant(tmp_path, "urban_grid", 'extra_args = ["--time-to-teleport", "4", "--time-to-teleport.remove", "true"]')
+    summary = run_scenario(f, tmp_path / "out", "--mode", mode)
+    ego = summary["egos"]["ego"]
+    assert ego["end_reason"] == "removed"
+    assert {"event": "removed", "t": ego["end_time"], "vehicle": "ego"} in summary["events"]
+    assert trajectory(tmp_path / "out", "ego")["t"][-1] < ego["end_time"]
+
+
 def test_removed_ego_is_detected(tmp_path):
     code = """
 import sys

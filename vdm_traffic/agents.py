@@ -114,6 +114,11 @@ class _Agent:
     def after_step(self, sumo: Sumo) -> None:
         pass
 
+    def on_last_edge(self) -> bool:
+        """The last reading had the vehicle on its route's last edge (where SUMO lets it arrive)."""
+        r = self.reading
+        return r is not None and r.route_index >= len(self.route) - 1
+
 
 class DynamicEgo(_Agent):
     """The driver model drives the vehicle model; its pose and speed go to SUMO each step."""
@@ -224,6 +229,7 @@ class SumoDrivenEgo(_Agent):
 
     def start(self, sumo: Sumo, t: float) -> None:
         self.status = EgoStatus("active", None, t, None)
+        self.route = sumo.route(self.id)
         self.grade = self.road_conditions.clamp(sumo.read(self.id).slope)
         self.prev_yaw: float | None = None
         self.model = KinematicBicycle(self.mp)

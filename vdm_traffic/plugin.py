@@ -31,7 +31,7 @@ from typing import Any, Mapping, Union
 from vdm_traffic.agents import DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo, act_batch
 from vdm_traffic.driver.driver import DriverConfig
 from vdm_traffic.errors import one_line
-from vdm_traffic.outputs import run_summary, write_run_files
+from vdm_traffic.outputs import write_run_files
 from vdm_traffic.recording import Recorder
 from vdm_traffic.sumo.adapter import StepEvents, StepListener, Sumo, SumoError
 from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset
@@ -109,9 +109,12 @@ class DynamicVehicles(StepListener):
             self.events.append({"event": "teleport", "t": t, "vehicle": vid})
             if self._active(vid):
                 self._end(vid, "teleported", t, remove=True)
-        for vid in ev.arrived:
+        for vid in ev.arrived:  # SUMO also lists vehicles it removed (--time-to-teleport.remove): not on the last edge
             if self._active(vid):
-                self._end(vid, "arrived", t)
+                arrived = self.agents[vid].on_last_edge()
+                if not arrived:
+                    self.events.append({"event": "removed", "t": t, "vehicle": vid})
+                self._end(vid, "arrived" if arrived else "removed", t)
 
     def _drive(self, agents: list, t: float) -> None:
         driving = []
@@ -189,8 +192,6 @@ class DynamicVehicles(StepListener):
         except Exception:  # noqa: BLE001 - SUMO may be gone after a fatal error
             return math.nan
 
-    def summary(self, failure: str | None = None, sumo_log: Path | None = None) -> dict[str, Any]:
-        return run_summary(self, failure, sumo_log)
     def write(self, out_dir: str | Path, meta: Mapping[str, Any] | None = None, failure: str | None = None,
               sumo_log: Path | None = None) -> dict[str, Any]:
         """trajectory.parquet, fcd.xml and summary.json into out_dir, as `vdm-traffic run` writes

@@ -22,7 +22,7 @@ from typing import Any, Callable, Iterator
 
 from vdm_traffic.agents import RoadConditions
 from vdm_traffic.errors import one_line
-from vdm_traffic.outputs import write_unstarted
+from vdm_traffic.outputs import run_summary, write_unstarted
 from vdm_traffic.plugin import DynamicVehicles
 from vdm_traffic.scenario import Scenario, load_scenario
 from vdm_traffic.sumo.adapter import Sumo, SumoError, start_sumo
@@ -153,7 +153,7 @@ class Simulation:
                 return {**meta, "failure": self.failure}
             return write_unstarted(scn, self.out_dir, meta, self.failure or "error: run aborted")
         if self.out_dir is None:
-            return {**meta, **self.plugin.summary(self.failure, None)}
+            return {**meta, **run_summary(self.plugin, self.failure)}
         return self.plugin.write(self.out_dir, meta, self.failure, self.out_dir / "sumo.log")
 
     def __enter__(self) -> "Simulation":
