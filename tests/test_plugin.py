@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -179,3 +180,20 @@ libsumo.simulationStep()
     assert lines[2] == "ValueError vehicle 'later' has no model state (pending)"
     assert lines[3] == "ValueError vehicle 'later' is already handled by the plug-in"
     assert "no-such-preset" in lines[4] and "accepted" not in lines
+
+
+@pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="needs xvfb-run (a virtual display for sumo-gui)")
+def test_the_same_loop_drives_sumo_gui(tmp_path):
+    """sumo-gui through the socket client, on a virtual display: the plug-in drives the vehicle there too."""
+    cfg = _user_config(tmp_path / "net")
+    code = USER_LOOP.replace('traci.start([sumo_binary("sumo"), "-c", cfg]',
+                             'traci.start([sumo_binary("sumo-gui"), "-c", cfg, "--start", "--quit-on-end"]')
+    assert code != USER_LOOP
+    out = tmp_path / "out"
+    proc = subprocess.run(["xvfb-run", "-a", sys.executable, "-c", code, "traci", str(cfg), str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["status"]["end_reason"] == "arrived"
+    rows = trajectory(out, "veh42")
+    assert rows["edge"][-1] == "bc" and rows["ax"][(rows["t"] > 30.3) & (rows["t"] < 32.0)].max() < -6.0
