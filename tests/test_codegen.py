@@ -12,7 +12,7 @@ from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.codegen import Sym, TraceOps, compile_kernel, float_kernel
 from vdm_traffic.vehicle.integrate import step_generic, substeps
 from vdm_traffic.vehicle.model import step, stepper
-from vdm_traffic.vehicle.params import load_preset, preset_names, with_overrides
+from vdm_traffic.vehicle.params import RPM_TO_RAD_S, load_preset, preset_names, with_overrides
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
 
 VEHICLES = {
@@ -23,7 +23,15 @@ VEHICLES = {
 VEHICLES[("poly", "linear")] = compile_params(
     with_overrides(load_preset("midsize-sedan"), {"torque_curve": {"poly": [120.0, 0.9, -0.0012]}}))
 
+# shift schedules other than the presets': eager economy shifts and an early kickdown band; no kickdown
+VEHICLES[("sedan-eager-schedule", "linear")] = compile_params(with_overrides(load_preset("midsize-sedan"), {
+    "upshift_rpm_light": 1800.0, "downshift_rpm_light": 1000.0, "shift_load_throttle": 0.3, "kickdown_throttle": 0.6}))
+VEHICLES[("suv-no-kickdown", "saturating")] = compile_params(with_overrides(load_preset("suv"), {
+    "tire_model": "saturating", "downshift_rpm": 1000.0, "downshift_rpm_light": 1000.0}))
+
 speeds = st.one_of(st.just(0.0), st.floats(0.0, 0.5), st.floats(0.0, 50.0))
+# throttle levels of the schedule: closed, light, the load knee, the kickdown band, full
+throttles = st.one_of(st.sampled_from([0.0, 0.15, 0.3, 0.5, 0.8, 0.9, 0.95, 1.0]), st.floats(0.0, 1.0))
 
 
 @settings(max_examples=400, deadline=None)
@@ -34,7 +42,7 @@ speeds = st.one_of(st.just(0.0), st.floats(0.0, 0.5), st.floats(0.0, 50.0))
     vx=speeds,
     lateral=st.tuples(st.floats(-3.0, 3.0), st.floats(-1.5, 1.5)),
     gear=st.integers(0, 9),
-    controls=st.tuples(st.floats(0.0, 1.0), st.one_of(st.just(0.0), st.floats(0.0, 1.0)), st.floats(-1.0, 1.0)),
+    controls=st.tuples(throttles, st.one_of(st.just(0.0), st.floats(0.0, 1.0)), st.floats(-1.0, 1.0)),
     road=st.tuples(st.floats(-0.15, 0.15), st.floats(-0.1, 0.1), st.sampled_from([0.0, 0.3, 1.0])),
     dt=st.sampled_from([0.01, 0.02, 0.1, 0.25, 1.0]),
 )
@@ -48,6 +56,29 @@ def test_kernel_is_bit_identical_to_generic_floats(vehicle, kinematic, pose, vx,
     assert type(fast[0]) is VehicleState and type(fast[1]) is type(reference[1])
     assert tuple(fast[0]) == tuple(reference[0])  # exact: the same operations in the same order
     assert tuple(fast[1]) == tuple(reference[1])
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    vehicle=st.sampled_from(sorted(VEHICLES)),
+    kinematic=st.booleans(),
+    gear=st.integers(0, 9),
+    rpm=st.floats(500.0, 7000.0),  # engine speed in that gear: around every shift threshold of the presets
+    throttle=throttles,
+    brake=st.one_of(st.just(0.0), st.floats(0.0, 1.0)),
+    grade=st.floats(-0.1, 0.1),
+    dt=st.sampled_from([0.01, 0.1, 0.5]),
+)
+def test_kernel_is_bit_identical_through_the_shift_schedule(vehicle, kinematic, gear, rpm, throttle, brake, grade, dt):
+    mp = VEHICLES[vehicle]
+    gear = min(gear, mp.top_gear)
+    state = VehicleState(0.0, 0.0, 0.0, rpm * RPM_TO_RAD_S * mp.wheel_radius / mp.ratios[gear], 0.0, 0.0, gear)
+    c, r = Controls(throttle, brake, 0.05), Road(grade)
+    n = substeps(dt)
+    fast = step(state, c, mp, r, dt, kinematic=kinematic)
+    reference = step_generic(state, c, mp, r, n, dt / n, kinematic, FloatOps)
+    assert tuple(fast[0]) == tuple(reference[0]) and tuple(fast[1]) == tuple(reference[1])
+    assert abs(fast[0].gear - gear) <= n  # one gear change per substep at most
 
 
 def test_single_substep_runs_the_peeled_step_only(sedan_mp):

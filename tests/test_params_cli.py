@@ -73,8 +73,19 @@ def test_presets_list_and_show_json(capsys):
     assert data["tire_model"] == "linear" and "upshift_rpm" in data and data["air_density"] == 1.225
 
 
+# the preset's shift schedule (GOOD itself is a file from before the schedule fields)
+SEDAN_SCHEDULE = textwrap.dedent('''
+    upshift_rpm_light = 2200.0
+    upshift_rpm = 5980.0
+    downshift_rpm_light = 1150.0
+    downshift_rpm = 3000.0
+    shift_load_throttle = 0.5
+    kickdown_throttle = 0.9
+''')
+
+
 def test_params_file_equals_preset(tmp_path, capsys):
-    f = _write(tmp_path, GOOD)
+    f = _write(tmp_path, GOOD + SEDAN_SCHEDULE)
     out = tmp_path / "a.csv"
     assert main(["maneuver", "brake", "--params", str(f), "--speed", "20", "--out", str(out)]) == 0
     out2 = tmp_path / "b.csv"

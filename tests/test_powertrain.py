@@ -53,7 +53,7 @@ def test_gearbox_upshifts_in_order_near_the_threshold(sedan_mp):
 def test_downshifts_when_braking_to_rest(sedan_mp):
     res = maneuvers.brake(sedan_mp, 30.0)
     gears = res.table["gear"]
-    assert gears[0] == 4 and gears[-1] == 1
+    assert gears[0] == 5 and gears[-1] == 1  # cruising at 30 m/s in top gear (light-load schedule)
     assert np.all(np.diff(gears) <= 0)
 
 

@@ -71,7 +71,7 @@ def test_model_steps_a_batch_like_single_vehicles(sedan_mp):
 
 
 def test_records_are_named(sedan_mp):
-    assert isinstance(sedan_mp.kernel, KernelConstants) and sedan_mp.kernel.top_gear == 4
+    assert isinstance(sedan_mp.kernel, KernelConstants) and sedan_mp.kernel.gear_up == (1, 2, 3, 4, 4)
     k = step_constants(Controls(0.5, 0.2, 0.1), sedan_mp, Road(), FloatOps, False)
     assert isinstance(k, StepConstants) and k.f_brake == pytest.approx(0.2 * sedan_mp.brake_force)
     out = make_rates(sedan_mp, k, FloatOps)(20.0, 0.0, 0.0, 3)

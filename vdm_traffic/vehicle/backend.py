@@ -87,7 +87,7 @@ class ArrayOps:
 
     @staticmethod
     def take(table: Any, index: np.ndarray) -> np.ndarray:
-        table = np.asarray(table, dtype=float)
+        table = np.asarray(table)  # floats (ratios) or ints (gear tables)
         if table.ndim == 1:
             return table[index]
         return table[np.arange(table.shape[0]), index]

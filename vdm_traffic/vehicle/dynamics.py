@@ -33,6 +33,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from vdm_traffic.vehicle.backend import ArrayOps, FloatOps, ops_for
+from vdm_traffic.vehicle.gearbox import next_gear, shift_thresholds
 from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState
 
 V_REST = 1e-6  # m/s: at or below this the vehicle is at rest (resistances can only hold it)
@@ -78,6 +79,8 @@ class StepConstants(NamedTuple):
     f_brake: Any  # N, for the force breakdown
     f_roll: Any
     f_grade: Any
+    omega_up: Any  # rad/s, the upshift engine speed at this throttle (`gearbox.shift_thresholds`)
+    omega_down: Any  # rad/s, the downshift engine speed
 
 
 class Rates(NamedTuple):
@@ -109,11 +112,13 @@ def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic:
     f_roll = mp.rolling * normal
     f_grade = weight * xp.sin(road.grade)
     saturating = mp.saturating > 0.0 if xp is FloatOps else bool(np.any(np.asarray(mp.saturating) > 0.0))
+    omega_up, omega_down = shift_thresholds(c.throttle, mp, xp)
     return StepConstants(
         drive_gain=c.throttle * mp.efficiency / mp.wheel_radius, grip=grip, resist=f_brake + f_roll + f_grade,
         cf_delta=mp.c_front * delta, bank_accel=GRAVITY * xp.sin(road.bank), rkin_per_v=xp.tan(delta) / mp.wheelbase,
         kinematic=kinematic, saturating=saturating, grip_front=grip * mp.lr / mp.wheelbase,
-        grip_rear=grip * mp.lf / mp.wheelbase, f_brake=f_brake, f_roll=f_roll, f_grade=f_grade,
+        grip_rear=grip * mp.lf / mp.wheelbase, f_brake=f_brake, f_roll=f_roll, f_grade=f_grade, omega_up=omega_up,
+        omega_down=omega_down,
     )
 
 
@@ -125,7 +130,7 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops) -> Callable[[Any, Any
     tq_w, tq_t, tq_s = p.torque_omega, p.torque_table, p.torque_slope
     cf, cr, lf, lr, inv_m, inv_iz, inv_tau = p.c_front, p.c_rear, p.lf, p.lr, p.inv_mass, p.inv_inertia_z, p.inv_relax_time
     cfr_m, cross_m, cross_iz, rot_iz = p.cornering_per_mass, p.cross_per_mass, p.cross_per_inertia, p.rotation_per_inertia
-    w_up, w_down, top_gear, sat_mask = p.omega_up, p.omega_down, p.top_gear, p.saturating
+    gear_up, gear_down, sat_mask, w_up, w_down = p.gear_up, p.gear_down, p.saturating, k.omega_up, k.omega_down
     thr, grip, resist, cf_delta, bank_acc = k.drive_gain, k.grip, k.resist, k.cf_delta, k.bank_accel
     rkin_per_v, kinematic, saturating, grip_f, grip_r = k.rkin_per_v, k.kinematic, k.saturating, k.grip_front, k.grip_rear
     take, maximum, minimum, where, interp, tanh = xp.take, xp.maximum, xp.minimum, xp.where, xp.interp, xp.tanh
@@ -158,10 +163,8 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops) -> Callable[[Any, Any
         dvx = f_x * inv_m + w * r * vy
         dvx = where(vx > V_REST, dvx, maximum(dvx, 0.0))
         kw = w * inv_vs
-        # automatic gearbox: up above w_up, down below w_down (w_down < w_up: hysteresis)
-        next_gear = where(omega > w_up, minimum(gear + 1, top_gear), where(omega < w_down, maximum(gear - 1, 0), gear))
         return Rates(dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
-                     next_gear, f_drive, f_aero, f_yf, f_yr, omega)
+                     next_gear(gear, omega, w_up, w_down, gear_up, gear_down, xp), f_drive, f_aero, f_yf, f_yr, omega)
 
     return rates
 

@@ -1,13 +1,44 @@
-"""The automatic gearbox's shift schedule."""
+"""The automatic gearbox's shift schedule: load-dependent shift speeds with hysteresis.
+
+With u the throttle (held over an outer step, so the thresholds are constants of the step):
+    upshift above    w_up(u)   = w_up,light + (w_up,full - w_up,light) * min(u / u_load, 1)^2
+    downshift below  w_down(u) = w_down,light + (w_down,full - w_down,light) * clip((u - u_kd) / (1 - u_kd), 0, 1)
+(engine speeds G v_x / r_w in rad/s; u_load = shift_load_throttle, u_kd = kickdown_throttle >= u_load).
+Light throttle shifts up early (economy), full load late (near the rev limit); the downshift
+speed stays at the lugging limit until the kickdown band near full throttle. One gear per
+substep at most. `params.VehicleParams` validates w_down * (largest ratio step) < w_up at both
+ends (after a shift at a held throttle the other threshold is out of reach: no hunting).
+Written on the backend interface (`xp`), so the same code runs traced, on floats and on arrays.
+"""
 
 from __future__ import annotations
 
+from typing import Any
+
+from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.state import ModelParams
 
 
-def gear_for_speed(v: float, mp: ModelParams) -> int:
-    """The gear an automatic holds when cruising at v (0 = first): the highest one above the downshift rpm."""
-    gear = mp.top_gear
-    while gear > 0 and mp.ratios[gear] * v / mp.wheel_radius < mp.omega_down:
-        gear -= 1
+def shift_thresholds(throttle: Any, mp: ModelParams, xp: Any) -> tuple[Any, Any]:
+    """(upshift, downshift) engine speeds [rad/s] of the schedule at this throttle."""
+    load = xp.clip(throttle / mp.shift_load_throttle, 0.0, 1.0)
+    up = mp.omega_up_light + (mp.omega_up - mp.omega_up_light) * (load * load)
+    kick = xp.clip((throttle - mp.kickdown_throttle) / (1.0 - mp.kickdown_throttle), 0.0, 1.0)
+    return up, mp.omega_down_light + (mp.omega_down - mp.omega_down_light) * kick
+
+
+def next_gear(gear: Any, omega: Any, omega_up: Any, omega_down: Any, gear_up: Any, gear_down: Any, xp: Any) -> Any:
+    """The gear after the shift decision at engine speed omega [rad/s] (one gear at most)."""
+    return xp.where(omega > omega_up, xp.take(gear_up, gear),
+                    xp.where(omega < omega_down, xp.take(gear_down, gear), gear))
+
+
+def gear_for_speed(v: float, mp: ModelParams, throttle: float = 0.0) -> int:
+    """The gear the schedule holds when cruising at v [m/s] at this throttle (0 = first; default:
+    light load): the one reached by accelerating gently from rest."""
+    omega_up, _ = shift_thresholds(throttle, mp, FloatOps)
+    per_ratio = v * (1.0 / mp.wheel_radius)
+    gear = 0
+    while gear < mp.top_gear and mp.ratios[gear] * per_ratio > omega_up:
+        gear += 1
     return gear

@@ -10,7 +10,7 @@ import math
 from vdm_traffic._toml import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal, Mapping, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -70,6 +70,37 @@ class TorqueCurve(_Frozen):
         return ts[-1]
 
 
+class ShiftSchedule(NamedTuple):
+    """The automatic gearbox's schedule (rpm; throttles dimensionless), as `VehicleParams` fields."""
+
+    upshift_rpm_light: float
+    upshift_rpm: float
+    downshift_rpm_light: float
+    downshift_rpm: float
+    shift_load_throttle: float
+    kickdown_throttle: float
+
+
+def _check_schedule(s: ShiftSchedule, idle: float, max_rpm: float, step: float) -> None:
+    """Ordered thresholds, and hysteresis wider than the largest ratio step at both ends of the
+    throttle range: after a shift at a held throttle the other threshold is out of reach (no hunting)."""
+    if not idle <= s.downshift_rpm_light <= s.downshift_rpm:
+        raise ValueError(f"need idle_rpm <= downshift_rpm_light ({s.downshift_rpm_light:.0f}) <= downshift_rpm "
+                         f"({s.downshift_rpm:.0f})")
+    if not s.upshift_rpm_light <= s.upshift_rpm <= max_rpm:
+        raise ValueError(f"need upshift_rpm_light ({s.upshift_rpm_light:.0f}) <= upshift_rpm ({s.upshift_rpm:.0f}) "
+                         f"<= max_rpm")
+    for load, down, up in (("light", s.downshift_rpm_light, s.upshift_rpm_light), ("full", s.downshift_rpm, s.upshift_rpm)):
+        if down * step >= up:
+            suffix = "_light" if load == "light" else ""
+            raise ValueError(
+                f"downshift_rpm{suffix} ({down:.0f}) x largest ratio step ({step:.2f}) must stay below "
+                f"upshift_rpm{suffix} ({up:.0f}), else the gearbox hunts")
+    if s.kickdown_throttle < s.shift_load_throttle:
+        raise ValueError(f"kickdown_throttle ({s.kickdown_throttle}) must be >= shift_load_throttle "
+                         f"({s.shift_load_throttle}): a kickdown below full-load upshifts could hunt")
+
+
 class VehicleParams(_Frozen):
     """One vehicle. Field names are the public TOML format (see docs/vehicle-model.md)."""
 
@@ -98,8 +129,24 @@ class VehicleParams(_Frozen):
     max_rpm: float = Field(gt=0, description="engine speed limit, rpm (fuel cut above)")
     torque_curve: TorqueCurve = Field(description="full-load engine torque")
     air_density: float = Field(1.225, gt=0, description="rho, kg/m^3")
-    upshift_rpm: float | None = Field(None, gt=0, description="automatic upshift above this rpm; default 0.92 * max_rpm")
-    downshift_rpm: float | None = Field(None, gt=0, description="automatic downshift below this rpm; default from the ratio steps")
+    upshift_rpm: float | None = Field(
+        None, gt=0, description="automatic upshift above this rpm at full load (throttle >= shift_load_throttle), "
+        "rpm; default 0.92 * max_rpm")
+    downshift_rpm: float | None = Field(
+        None, gt=0, description="automatic downshift below this rpm at full throttle (kickdown), rpm; default "
+        "0.8 * upshift_rpm / largest ratio step, at least idle_rpm")
+    upshift_rpm_light: float | None = Field(
+        None, gt=0, description="economy upshift rpm at light throttle (-> 0), rpm; default idle_rpm + 0.25 * "
+        "(max_rpm - idle_rpm), at most upshift_rpm")
+    downshift_rpm_light: float | None = Field(
+        None, gt=0, description="downshift below this rpm below kickdown_throttle (the lugging limit), rpm; default "
+        "0.8 * upshift_rpm_light / largest ratio step, at least idle_rpm, at most downshift_rpm")
+    shift_load_throttle: float = Field(
+        0.5, gt=0, le=1, description="throttle from which upshifts are at upshift_rpm; below it the upshift rpm falls "
+        "with (throttle / shift_load_throttle)^2 to upshift_rpm_light, dimensionless")
+    kickdown_throttle: float = Field(
+        0.9, ge=0, lt=1, description="above this throttle the downshift rpm rises linearly from downshift_rpm_light "
+        "to downshift_rpm at full throttle (kickdown), dimensionless")
     tire_model: Literal["linear", "saturating"] = Field(
         "linear",
         description="linear: the design note's linear tires; saturating: axle forces capped at mu F_z "
@@ -123,15 +170,7 @@ class VehicleParams(_Frozen):
             raise ValueError("gear_ratios must be > 0")
         if any(b >= a for a, b in zip(self.gear_ratios, self.gear_ratios[1:])):
             raise ValueError("gear_ratios must be strictly decreasing (first gear first)")
-        up, down = self.shift_rpm()
-        if not self.idle_rpm <= down < up <= self.max_rpm:
-            raise ValueError(f"need idle_rpm <= downshift_rpm ({down:.0f}) < upshift_rpm ({up:.0f}) <= max_rpm")
-        step = max((a / b for a, b in zip(self.gear_ratios, self.gear_ratios[1:])), default=1.0)
-        if down * step >= up:
-            raise ValueError(
-                f"downshift_rpm ({down:.0f}) x largest ratio step ({step:.2f}) must stay below upshift_rpm "
-                f"({up:.0f}), else the gearbox hunts"
-            )
+        _check_schedule(self.shift_schedule(), self.idle_rpm, self.max_rpm, self.ratio_step())
         return self
 
     @property
@@ -139,19 +178,27 @@ class VehicleParams(_Frozen):
         """Frontal area A [m^2]: as given, else 0.8 L_y L_z (design note)."""
         return self.frontal_area if self.frontal_area is not None else 0.8 * self.width * self.height
 
-    def shift_rpm(self) -> tuple[float, float]:
-        """(upshift, downshift) thresholds in rpm, defaults filled in."""
+    def ratio_step(self) -> float:
+        """The largest ratio between consecutive gears (1 for a single ratio)."""
+        return max((a / b for a, b in zip(self.gear_ratios, self.gear_ratios[1:])), default=1.0)
+
+    def shift_schedule(self) -> ShiftSchedule:
+        """The automatic's schedule, defaults filled in (see the field descriptions)."""
+        step, idle = self.ratio_step(), self.idle_rpm
         up = self.upshift_rpm if self.upshift_rpm is not None else 0.92 * self.max_rpm
-        if self.downshift_rpm is not None:
-            return up, self.downshift_rpm
-        step = max((a / b for a, b in zip(self.gear_ratios, self.gear_ratios[1:])), default=1.0)
-        return up, max(self.idle_rpm, 0.8 * up / step)
+        down = self.downshift_rpm if self.downshift_rpm is not None else max(idle, 0.8 * up / step)
+        up_light = self.upshift_rpm_light
+        if up_light is None:
+            up_light = min(up, idle + 0.25 * (self.max_rpm - idle))
+        down_light = self.downshift_rpm_light
+        if down_light is None:
+            down_light = min(down, max(idle, 0.8 * up_light / step))
+        return ShiftSchedule(up_light, up, down_light, down, self.shift_load_throttle, self.kickdown_throttle)
 
     def resolved(self) -> dict[str, Any]:
         """All fields with defaults filled in (what `presets show` prints, what runs record)."""
         data = self.model_dump(exclude_none=True)
-        up, down = self.shift_rpm()
-        data.update(frontal_area=self.area, upshift_rpm=up, downshift_rpm=down)
+        data.update(frontal_area=self.area, **self.shift_schedule()._asdict())
         data["torque_curve"] = self.torque_curve.model_dump(exclude_none=True)
         return data
 

@@ -82,8 +82,14 @@ class ModelParams(NamedTuple):
     top_gear: Any  # index of the last gear
     omega_idle: Any  # rad/s
     omega_max: Any  # rad/s, fuel cut starts
-    omega_up: Any  # rad/s, upshift threshold
-    omega_down: Any  # rad/s, downshift threshold
+    omega_up_light: Any  # rad/s, upshift at light throttle (economy)
+    omega_up: Any  # rad/s, upshift from shift_load_throttle on (full load)
+    omega_down_light: Any  # rad/s, downshift below kickdown_throttle
+    omega_down: Any  # rad/s, downshift at full throttle (kickdown)
+    shift_load_throttle: Any
+    kickdown_throttle: Any
+    gear_up: Any  # gear index after an upshift from each gear (the top gear stays)
+    gear_down: Any  # after a downshift (first stays)
     torque_omega: Any  # full-load torque table abscissae, rad/s (fuel cut included, sentinels at the ends)
     torque_table: Any  # N m
     torque_slope: Any  # N m s/rad, per table segment
@@ -117,9 +123,8 @@ class KernelConstants(NamedTuple):
     cross_per_mass: Any  # (C_r l_r - C_f l_f) / m
     cross_per_inertia: Any  # (C_r l_r - C_f l_f) / I_z
     rotation_per_inertia: Any  # (C_f l_f^2 + C_r l_r^2) / I_z
-    omega_up: Any  # rad/s
-    omega_down: Any
-    top_gear: Any
+    gear_up: Any  # gear after an upshift from each gear
+    gear_down: Any
     saturating: Any
 
 
@@ -132,8 +137,8 @@ def kernel_constants(mp: ModelParams) -> KernelConstants:
         inv_blend_width=1.0 / mp.blend_width, c_front=cf, c_rear=cr, lf=lf, lr=lr, inv_mass=1.0 / m,
         inv_inertia_z=1.0 / iz, inv_relax_time=1.0 / mp.relax_time, cornering_per_mass=(cf + cr) / m,
         cross_per_mass=(cr * lr - cf * lf) / m, cross_per_inertia=(cr * lr - cf * lf) / iz,
-        rotation_per_inertia=(cf * lf * lf + cr * lr * lr) / iz, omega_up=mp.omega_up, omega_down=mp.omega_down,
-        top_gear=mp.top_gear, saturating=mp.saturating,
+        rotation_per_inertia=(cf * lf * lf + cr * lr * lr) / iz, gear_up=mp.gear_up, gear_down=mp.gear_down,
+        saturating=mp.saturating,
     )
 
 
@@ -163,7 +168,8 @@ def torque_table(p: VehicleParams) -> tuple[tuple[float, ...], ...]:
 
 def compile_params(p: VehicleParams) -> ModelParams:
     """Derive the model constants of one vehicle."""
-    up, down = p.shift_rpm()
+    schedule = p.shift_schedule()
+    top = len(p.gear_ratios) - 1
     table_w, table_t, table_s = torque_table(p)
     mp = ModelParams(
         mass=p.mass,
@@ -181,11 +187,17 @@ def compile_params(p: VehicleParams) -> ModelParams:
         brake_force=p.brake_torque / p.wheel_radius,
         max_steer=p.max_steer_angle,
         ratios=tuple(g * p.final_drive for g in p.gear_ratios),
-        top_gear=len(p.gear_ratios) - 1,
+        top_gear=top,
         omega_idle=p.idle_rpm * RPM_TO_RAD_S,
         omega_max=p.max_rpm * RPM_TO_RAD_S,
-        omega_up=up * RPM_TO_RAD_S,
-        omega_down=down * RPM_TO_RAD_S,
+        omega_up_light=schedule.upshift_rpm_light * RPM_TO_RAD_S,
+        omega_up=schedule.upshift_rpm * RPM_TO_RAD_S,
+        omega_down_light=schedule.downshift_rpm_light * RPM_TO_RAD_S,
+        omega_down=schedule.downshift_rpm * RPM_TO_RAD_S,
+        shift_load_throttle=schedule.shift_load_throttle,
+        kickdown_throttle=schedule.kickdown_throttle,
+        gear_up=tuple(min(g + 1, top) for g in range(top + 1)),
+        gear_down=tuple(max(g - 1, 0) for g in range(top + 1)),
         torque_omega=table_w,
         torque_table=table_t,
         torque_slope=table_s,
@@ -218,6 +230,8 @@ def stack_params(params: Sequence[ModelParams]) -> ModelParams:
             fields[name] = _pad_rows(values, extend_x=False)
         elif name == "torque_omega":
             fields[name] = _pad_rows(values, extend_x=True)
+        elif name in ("gear_up", "gear_down"):
+            fields[name] = _pad_rows(values, extend_x=False).astype(int)
         elif name == "top_gear":
             fields[name] = np.array(values, dtype=int)
         else:
