@@ -78,7 +78,7 @@ SEDAN_SCHEDULE = textwrap.dedent('''
     upshift_rpm_light = 2200.0
     upshift_rpm = 5980.0
     downshift_rpm_light = 1150.0
-    downshift_rpm = 3000.0
+    downshift_rpm = 3200.0
     shift_load_throttle = 0.5
     kickdown_throttle = 0.9
 ''')

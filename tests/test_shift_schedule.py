@@ -95,17 +95,23 @@ def test_light_throttle_shifts_early(sedan, sedan_mp):
     assert expected < 0.5 * s.upshift_rpm
 
 
-def test_kickdown_at_full_throttle_and_no_hunting_after_it(sedan_mp):
-    """Flooring it in top gear at 20 m/s (1,806 rpm) drops to the gear above the kickdown rpm (3rd),
-    then upshifts only near the rev limit."""
-    s0 = VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, sedan_mp.top_gear)
-    tab = simulate(sedan_mp, s0, lambda t, s: Controls(1.0, 0.0, 0.0), 15.0, 0.01)
+def test_kickdown_on_a_climb_and_no_hunting_after_it(sedan_mp):
+    """Full throttle in top gear at 25 m/s up 18 %: the car loses speed, so the gearbox kicks down
+    (below 3,200 rpm, one gear per substep) until it climbs again, then holds the gear."""
+    road = Road(grade=math.atan(0.18))
+    s0 = VehicleState(0.0, 0.0, 0.0, 25.0, 0.0, 0.0, sedan_mp.top_gear)
+    tab = simulate(sedan_mp, s0, lambda t, s: Controls(1.0, 0.0, 0.0), 20.0, 0.01, road)
     gears = tab["gear"]
-    assert (gears[0], gears[1], gears[2]) == (5, 4, 3)  # one gear per (10 ms) substep
-    after = np.flatnonzero(np.diff(gears[2:]))
-    assert len(after) >= 1 and np.all(np.diff(gears[2:]) >= 0)  # only upshifts after the kickdown
-    for i in after + 2:
-        assert tab["rpm"][i] == pytest.approx(5980.0, rel=0.01)
+    assert gears[0] == 5 and gears.min() <= 3
+    assert np.all(np.diff(gears) <= 0)  # down only: no kickdown-upshift cycle
+    assert tab["rpm"][-1] > 3200.0 and tab["ax"][-1] > -0.05  # in a gear that holds the climb
+
+
+def test_no_kickdown_while_full_throttle_still_accelerates(sedan_mp):
+    """Flooring it in top gear at 20 m/s on the flat (1,806 rpm, still accelerating): no kickdown."""
+    s0 = VehicleState(0.0, 0.0, 0.0, 20.0, 0.0, 0.0, sedan_mp.top_gear)
+    tab = simulate(sedan_mp, s0, lambda t, s: Controls(1.0, 0.0, 0.0), 5.0, 0.01)
+    assert np.all(tab["gear"] == 5) and tab["vx"][-1] > 22.0
 
 
 @pytest.mark.parametrize("preset", GEARED)
@@ -130,6 +136,20 @@ def test_no_hunting_while_holding_speed(preset):
         for v in np.arange(5.0, 40.1, 5.0):
             tab = _hold(mp, v, 60.0, road)
             assert _changes(tab["gear"][tab["t"] > 20.0]) <= 1, (grade, v)
+            # held, or the engine gives all it has (the city car cannot climb 4 % at 40 m/s)
+            assert abs(tab["vx"][-1] - v) < 0.05 * v or tab["throttle"][-1] > 0.99, (grade, v)
+
+
+@pytest.mark.parametrize("preset", GEARED)
+def test_no_hunting_under_a_pumping_throttle(preset):
+    """A driver stabbing the throttle 0 -> 1 -> 0 (as the co-simulation's speed controller does behind a
+    wavering leader): full throttle that still accelerates does not kick down, a lift can only shift up,
+    so the gears never go 5-3-5 (no shift delay is modelled)."""
+    mp = compile_params(load_preset(preset))
+    for v in (12.0, 20.0, 28.0):
+        tab = simulate(mp, _start(v, mp), lambda t, s: Controls(1.0 if (t % 0.8) < 0.4 else 0.05, 0.0, 0.0),
+                       30.0, 0.1)
+        assert np.all(np.diff(tab["gear"]) >= 0), v  # speed rises: upshifts only, no 5-3-5
 
 
 @pytest.mark.parametrize("preset", GEARED)

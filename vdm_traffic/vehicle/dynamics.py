@@ -12,7 +12,8 @@ Longitudinal: Jazar, *Vehicle Dynamics*, with the design note's eq. 17 corrected
     F_brake = u_b T_b / r_w,  F_aero = 0.5 rho A C_d v_x^2,
     F_roll = f_r m g cos(alpha)  (f_r, not mu),  F_grade = m g sin(alpha)
 Drive and brake forces are capped at mu m g cos(alpha); brake and rolling resistance only
-oppose motion (at rest they hold the car: no roll-back, no creep).
+oppose motion (at rest they hold the car: no roll-back, no creep). G follows the automatic's
+load-dependent shift schedule (`gearbox.py`), one gear per substep.
 
 Low speed: the slip angles divide by v_x, so the lateral derivatives are blended with a
 kinematic bicycle (r = v_x tan(delta)/L, v_y = l_r r, reached through a first-order
@@ -80,7 +81,8 @@ class StepConstants(NamedTuple):
     f_roll: Any
     f_grade: Any
     omega_up: Any  # rad/s, the upshift engine speed at this throttle (`gearbox.shift_thresholds`)
-    omega_down: Any  # rad/s, the downshift engine speed
+    omega_kickdown: Any  # rad/s, the downshift engine speed while losing speed
+    kickdown: bool  # some vehicle has a kickdown (downshift_rpm above downshift_rpm_light)
 
 
 class Rates(NamedTuple):
@@ -112,13 +114,15 @@ def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic:
     f_roll = mp.rolling * normal
     f_grade = weight * xp.sin(road.grade)
     saturating = mp.saturating > 0.0 if xp is FloatOps else bool(np.any(np.asarray(mp.saturating) > 0.0))
-    omega_up, omega_down = shift_thresholds(c.throttle, mp, xp)
+    omega_up, omega_kickdown = shift_thresholds(c.throttle, mp, xp)
+    kickdown = mp.omega_down > mp.omega_down_light if xp is FloatOps else bool(
+        np.any(np.asarray(mp.omega_down) > np.asarray(mp.omega_down_light)))
     return StepConstants(
         drive_gain=c.throttle * mp.efficiency / mp.wheel_radius, grip=grip, resist=f_brake + f_roll + f_grade,
         cf_delta=mp.c_front * delta, bank_accel=GRAVITY * xp.sin(road.bank), rkin_per_v=xp.tan(delta) / mp.wheelbase,
         kinematic=kinematic, saturating=saturating, grip_front=grip * mp.lr / mp.wheelbase,
         grip_rear=grip * mp.lf / mp.wheelbase, f_brake=f_brake, f_roll=f_roll, f_grade=f_grade, omega_up=omega_up,
-        omega_down=omega_down,
+        omega_kickdown=omega_kickdown, kickdown=kickdown,
     )
 
 
@@ -130,7 +134,7 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops) -> Callable[[Any, Any
     tq_w, tq_t, tq_s = p.torque_omega, p.torque_table, p.torque_slope
     cf, cr, lf, lr, inv_m, inv_iz, inv_tau = p.c_front, p.c_rear, p.lf, p.lr, p.inv_mass, p.inv_inertia_z, p.inv_relax_time
     cfr_m, cross_m, cross_iz, rot_iz = p.cornering_per_mass, p.cross_per_mass, p.cross_per_inertia, p.rotation_per_inertia
-    gear_up, gear_down, sat_mask, w_up, w_down = p.gear_up, p.gear_down, p.saturating, k.omega_up, k.omega_down
+    sat_mask, w_up, w_kick, kickdown = p.saturating, k.omega_up, k.omega_kickdown, k.kickdown
     thr, grip, resist, cf_delta, bank_acc = k.drive_gain, k.grip, k.resist, k.cf_delta, k.bank_accel
     rkin_per_v, kinematic, saturating, grip_f, grip_r = k.rkin_per_v, k.kinematic, k.saturating, k.grip_front, k.grip_rear
     take, maximum, minimum, where, interp, tanh = xp.take, xp.maximum, xp.minimum, xp.where, xp.interp, xp.tanh
@@ -164,7 +168,7 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops) -> Callable[[Any, Any
         dvx = where(vx > V_REST, dvx, maximum(dvx, 0.0))
         kw = w * inv_vs
         return Rates(dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
-                     next_gear(gear, omega, w_up, w_down, gear_up, gear_down, xp), f_drive, f_aero, f_yf, f_yr, omega)
+                     next_gear(gear, omega, dvx, w_up, w_kick, p, xp, kickdown), f_drive, f_aero, f_yf, f_yr, omega)
 
     return rates
 

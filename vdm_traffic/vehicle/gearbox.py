@@ -2,11 +2,12 @@
 
 With u the throttle (held over an outer step, so the thresholds are constants of the step):
     upshift above    w_up(u)   = w_up,light + (w_up,full - w_up,light) * min(u / u_load, 1)^2
-    downshift below  w_down(u) = w_down,light + (w_down,full - w_down,light) * clip((u - u_kd) / (1 - u_kd), 0, 1)
+    downshift below  w_down,light, or while the car loses speed (v_x' < 0)
+                     w_down(u) = w_down,light + (w_down,full - w_down,light) * clip((u - u_kd) / (1 - u_kd), 0, 1)
 (engine speeds G v_x / r_w in rad/s; u_load = shift_load_throttle, u_kd = kickdown_throttle >= u_load).
 Light throttle shifts up early (economy), full load late (near the rev limit); the downshift
-speed stays at the lugging limit until the kickdown band near full throttle. One gear per
-substep at most. `params.VehicleParams` validates w_down * (largest ratio step) < w_up at both
+speed stays at the lugging limit unless full throttle cannot hold the speed (kickdown on a
+climb). One gear per substep at most. `params.VehicleParams` validates w_down * (largest ratio step) < w_up at both
 ends (after a shift at a held throttle the other threshold is out of reach: no hunting).
 Written on the backend interface (`xp`), so the same code runs traced, on floats and on arrays.
 """
@@ -20,17 +21,24 @@ from vdm_traffic.vehicle.state import ModelParams
 
 
 def shift_thresholds(throttle: Any, mp: ModelParams, xp: Any) -> tuple[Any, Any]:
-    """(upshift, downshift) engine speeds [rad/s] of the schedule at this throttle."""
+    """(upshift, kickdown) engine speeds [rad/s] of the schedule at this throttle (the kickdown
+    speed applies while the car loses speed, see `next_gear`)."""
     load = xp.clip(throttle / mp.shift_load_throttle, 0.0, 1.0)
     up = mp.omega_up_light + (mp.omega_up - mp.omega_up_light) * (load * load)
     kick = xp.clip((throttle - mp.kickdown_throttle) / (1.0 - mp.kickdown_throttle), 0.0, 1.0)
     return up, mp.omega_down_light + (mp.omega_down - mp.omega_down_light) * kick
 
 
-def next_gear(gear: Any, omega: Any, omega_up: Any, omega_down: Any, gear_up: Any, gear_down: Any, xp: Any) -> Any:
-    """The gear after the shift decision at engine speed omega [rad/s] (one gear at most)."""
-    return xp.where(omega > omega_up, xp.take(gear_up, gear),
-                    xp.where(omega < omega_down, xp.take(gear_down, gear), gear))
+def next_gear(gear: Any, omega: Any, dvx: Any, omega_up: Any, omega_kickdown: Any, mp: Any, xp: Any,
+              kickdown: bool) -> Any:
+    """The gear after the shift decision at engine speed omega [rad/s] and acceleration dvx [m/s^2]
+    (one gear at most; mp: the `state.KernelConstants`). The kickdown speed replaces the lugging
+    limit only while the car loses speed (dvx < 0): a gear that cannot hold the speed at full
+    throttle (a climb). Full-throttle pulses that still accelerate do not kick down, so a driver
+    lifting right after them cannot make the gearbox hunt (no shift delay is modelled)."""
+    down = xp.where(dvx < 0.0, omega_kickdown, mp.omega_down_light) if kickdown else mp.omega_down_light
+    return xp.where(omega > omega_up, xp.take(mp.gear_up, gear),
+                    xp.where(omega < down, xp.take(mp.gear_down, gear), gear))
 
 
 def gear_for_speed(v: float, mp: ModelParams, throttle: float = 0.0) -> int:

@@ -133,20 +133,20 @@ class VehicleParams(_Frozen):
         None, gt=0, description="automatic upshift above this rpm at full load (throttle >= shift_load_throttle), "
         "rpm; default 0.92 * max_rpm")
     downshift_rpm: float | None = Field(
-        None, gt=0, description="automatic downshift below this rpm at full throttle (kickdown), rpm; default "
-        "0.8 * upshift_rpm / largest ratio step, at least idle_rpm")
+        None, gt=0, description="kickdown: at full throttle, while the car loses speed, downshift below this rpm; "
+        "default 0.8 * upshift_rpm / largest ratio step, at least idle_rpm")
     upshift_rpm_light: float | None = Field(
         None, gt=0, description="economy upshift rpm at light throttle (-> 0), rpm; default idle_rpm + 0.25 * "
         "(max_rpm - idle_rpm), at most upshift_rpm")
     downshift_rpm_light: float | None = Field(
-        None, gt=0, description="downshift below this rpm below kickdown_throttle (the lugging limit), rpm; default "
+        None, gt=0, description="downshift below this rpm (the lugging limit), rpm; default "
         "0.8 * upshift_rpm_light / largest ratio step, at least idle_rpm, at most downshift_rpm")
     shift_load_throttle: float = Field(
         0.5, gt=0, le=1, description="throttle from which upshifts are at upshift_rpm; below it the upshift rpm falls "
         "with (throttle / shift_load_throttle)^2 to upshift_rpm_light, dimensionless")
     kickdown_throttle: float = Field(
-        0.9, ge=0, lt=1, description="above this throttle the downshift rpm rises linearly from downshift_rpm_light "
-        "to downshift_rpm at full throttle (kickdown), dimensionless")
+        0.9, ge=0, lt=1, description="above this throttle, while the car loses speed, the downshift rpm rises "
+        "linearly from downshift_rpm_light to downshift_rpm at full throttle (kickdown), dimensionless")
     tire_model: Literal["linear", "saturating"] = Field(
         "linear",
         description="linear: the design note's linear tires; saturating: axle forces capped at mu F_z "
@@ -186,10 +186,10 @@ class VehicleParams(_Frozen):
         """The automatic's schedule, defaults filled in (see the field descriptions)."""
         step, idle = self.ratio_step(), self.idle_rpm
         up = self.upshift_rpm if self.upshift_rpm is not None else 0.92 * self.max_rpm
-        down = self.downshift_rpm if self.downshift_rpm is not None else max(idle, 0.8 * up / step)
         up_light = self.upshift_rpm_light
         if up_light is None:
             up_light = min(up, idle + 0.25 * (self.max_rpm - idle))
+        down = self.downshift_rpm if self.downshift_rpm is not None else max(idle, 0.8 * up / step)
         down_light = self.downshift_rpm_light
         if down_light is None:
             down_light = min(down, max(idle, 0.8 * up_light / step))

@@ -125,6 +125,7 @@ class KernelConstants(NamedTuple):
     rotation_per_inertia: Any  # (C_f l_f^2 + C_r l_r^2) / I_z
     gear_up: Any  # gear after an upshift from each gear
     gear_down: Any
+    omega_down_light: Any  # rad/s, the lugging limit
     saturating: Any
 
 
@@ -138,7 +139,7 @@ def kernel_constants(mp: ModelParams) -> KernelConstants:
         inv_inertia_z=1.0 / iz, inv_relax_time=1.0 / mp.relax_time, cornering_per_mass=(cf + cr) / m,
         cross_per_mass=(cr * lr - cf * lf) / m, cross_per_inertia=(cr * lr - cf * lf) / iz,
         rotation_per_inertia=(cf * lf * lf + cr * lr * lr) / iz, gear_up=mp.gear_up, gear_down=mp.gear_down,
-        saturating=mp.saturating,
+        omega_down_light=mp.omega_down_light, saturating=mp.saturating,
     )
 
 
