@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive
 from vdm_traffic.driver.planner import plan
-from vdm_traffic.maneuvers import gear_for_speed
+from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.recording import motion_values
 from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
 from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
