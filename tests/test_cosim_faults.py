@@ -224,3 +224,54 @@ print(second.summary["egos"]["ego"]["end_reason"])
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == ["duration", "arrived"]
     assert trajectory(tmp_path / "first", "ego")["t"][-1] == pytest.approx(40.0)
+
+
+def test_disk_full_is_one_line_and_keeps_what_was_written(tmp_path):
+    """No space left while the outputs are written: a one-line error, exit 1, the files written before stay whole."""
+    code = """
+import errno, sys
+import vdm_traffic.outputs as O
+from vdm_traffic.cli import main
+def full(*args, **kwargs):
+    raise OSError(errno.ENOSPC, "No space left on device")
+O.write_fcd = full   # the trajectory is written, then the disk is full
+sys.exit(main(sys.argv[1:]))
+"""
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", code, "run", str(SHIPPED / "roundabout" / "scenario.toml"), "--out",
+                           str(out), "--quiet"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("vdm-traffic: error: cannot write the outputs to")
+    assert "No space left on device" in proc.stderr
+    assert trajectory(out, "ego")["t"].size > 100  # written before the disk filled up: complete
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_a_batch_survives_a_run_whose_outputs_cannot_be_written(tmp_path):
+    matrix = tmp_path / "m.toml"
+    matrix.write_text(f'scenarios = ["{SHIPPED / "roundabout" / "scenario.toml"}"]\nseeds = [1, 2]\nduration = 40.0\n')
+    code = """
+import errno, sys
+from pathlib import Path
+import vdm_traffic.outputs as O
+from vdm_traffic.batch import run_batch
+calls = []
+write_fcd = O.write_fcd
+def full_once(*args, **kwargs):
+    calls.append(1)
+    if len(calls) == 1:
+        raise OSError(errno.ENOSPC, "No space left on device")
+    return write_fcd(*args, **kwargs)
+O.write_fcd = full_once
+r = run_batch(Path(sys.argv[1]), Path(sys.argv[2]), executor="sequential", progress=False)
+print(r.ok, r.failed)
+"""
+    proc = subprocess.run([sys.executable, "-c", code, str(matrix), str(tmp_path / "out")], capture_output=True,
+                          text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-2:] == ["1", "1"]
+    import pyarrow.parquet as pq
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert len(rows) == 2 and len(failed) == 1 and "No space left on device" in failed[0]["reason"]

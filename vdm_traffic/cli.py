@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 from vdm_traffic._version import __version__
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
-from vdm_traffic.errors import InputError, check_out_dir
+from vdm_traffic.errors import InputError, OutputError, check_out_dir
 
 EXIT_BAD_INPUT = 2
 
@@ -288,6 +288,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as err:
         print("vdm-traffic: interrupted", file=sys.stderr)
         return getattr(err, "exit_code", 130)
+    except OutputError as err:
+        print(f"vdm-traffic: error: {err}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # `... | head`: the reader has gone; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -14,6 +14,11 @@ class InputError(Exception):
     """Bad user input (file, field, vehicle...). The CLI prints the message and exits 2."""
 
 
+class OutputError(Exception):
+    """A run's outputs could not be written (disk full, permissions): what was written is kept.
+    The CLI prints the message and exits 1."""
+
+
 def one_line(err: BaseException) -> str:
     """The message of `err` on one line; other errors than InputError say their type ("OSError: ...")."""
     text = " ".join(str(err).split())

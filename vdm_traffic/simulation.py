@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from vdm_traffic.agents import RoadConditions
-from vdm_traffic.errors import one_line
+from vdm_traffic.errors import OutputError, one_line
 from vdm_traffic.outputs import run_summary, write_unstarted
 from vdm_traffic.plugin import DynamicVehicles
 from vdm_traffic.scenario import Scenario, load_scenario
@@ -139,7 +139,12 @@ class Simulation:
                 self.plugin.finish(*((self.failure, self.failure) if self.failure else ("duration", "not departed")))
             if self.sumo is not None:
                 self.sumo.close()
-            summary = self._write()
+            try:
+                summary = self._write()
+            except OSError as err:  # each file is written whole or not at all (atomic): the others stay
+                self.result = RunResult(self.out_dir, {"failure": f"error: outputs not written: {err.strerror}"})
+                raise OutputError(f"cannot write the outputs to {self.out_dir}: {err.strerror or err} "
+                                  "(the files already written are complete)") from None
         self.result = RunResult(self.out_dir, summary)
         return self.result
 

@@ -68,7 +68,11 @@ def execute_run(task: dict[str, Any], run_dir: Path) -> dict[str, Any]:
         status["reason"] = one_line(err)
         status["traceback"] = traceback.format_exc()
     status["wall_time_s"] = time.perf_counter() - t0
-    write_json(status, run_dir / STATUS_FILE)
+    try:
+        write_json(status, run_dir / STATUS_FILE)
+    except OSError as err:  # disk full: the parent still gets the status and records the run as failed
+        status["status"] = STATUS_FAILED
+        status["reason"] = f"{status['reason'] + '; ' if status['reason'] else ''}status.json not written: {err.strerror}"
     return status
 
 
