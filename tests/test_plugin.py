@@ -197,3 +197,38 @@ def test_the_same_loop_drives_sumo_gui(tmp_path):
     assert res["status"]["end_reason"] == "arrived"
     rows = trajectory(out, "veh42")
     assert rows["edge"][-1] == "bc" and rows["ax"][(rows["t"] > 30.3) & (rows["t"] < 32.0)].max() < -6.0
+
+
+COMMANDS = """
+import json, sys
+import libsumo
+import vdm_traffic
+from vdm_traffic.sumo.adapter import sumo_binary
+libsumo.start([sumo_binary("sumo"), "-c", sys.argv[1], "--collision.action", "warn"])
+libsumo.route.add("r", ["ab", "bc"])
+libsumo.vehicle.add("me", "r", depart="1", departLane="0", departSpeed="15")
+plugin = vdm_traffic.DynamicVehicles(libsumo, {"me": "midsize-sedan"})
+libsumo.addStepListener(plugin)
+lanes, speeds = [], []
+while libsumo.simulation.getTime() < 40.0:
+    libsumo.simulationStep()
+    t = round(libsumo.simulation.getTime(), 1)
+    if t == 5.0:
+        plugin.command("me", lane_change=1, max_speed=12.0)   # one change to the left, then at most 12 m/s
+    if t > 5.0 and plugin.status("me").phase == "active":
+        lanes.append(libsumo.vehicle.getLaneIndex("me"))
+        speeds.append(plugin.state("me").state.vx)
+print(json.dumps({"lanes": lanes, "speeds": speeds}))
+"""
+
+
+def test_commands_change_lane_once_and_cap_the_speed(tmp_path):
+    cfg = _user_config(tmp_path / "net")
+    proc = subprocess.run([sys.executable, "-c", COMMANDS, str(cfg)], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    lanes = res["lanes"]
+    assert lanes[0] == 0 and lanes[-1] == 1  # changed to the left lane...
+    assert sum(a != b for a, b in zip(lanes, lanes[1:])) == 1  # ...once, and stayed there
+    assert max(res["speeds"][100:]) <= 12.3  # 10 s later the cap holds

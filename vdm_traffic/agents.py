@@ -69,6 +69,13 @@ class EgoStatus(NamedTuple):
     end_time: float | None  # s
 
 
+class Command(NamedTuple):
+    """`DynamicVehicles.command`: tactical decisions from outside, executed by the driver."""
+
+    lane_change: int = 0  # +1 left, -1 right: start a lane change (once); 0: keep the lane (SUMO's wishes ignored)
+    max_speed: float = math.inf  # m/s, upper bound on the speed the driver targets (SUMO's wish still bounds it)
+
+
 class EgoSnapshot(NamedTuple):
     """`DynamicVehicles.state(id)`: the model state (CoG, network frame) and what acted on it last."""
 
@@ -134,6 +141,7 @@ class DynamicEgo(_Agent):
         self.curve_limited, self.v_target = False, 0.0
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
         self.handover: Handover | None = None
+        self.command: Command | None = None  # None: SUMO decides lanes and speed
         self._step_start: tuple | None = None  # (state, forces, controls, memory) before the last act
 
     def start(self, sumo: Sumo, t: float) -> None:
@@ -163,9 +171,16 @@ class DynamicEgo(_Agent):
         if self._arrived(sumo, r):
             return "arrived"
         self.road = self.road_conditions.road(self.grade, r.edge)
-        p = plan(sumo, self.id, self.route, r, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
+        cmd = self.command
+        seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
+                                                wish_strategic=False)
+        p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
                  self.cf_accel, self.cf_decel, self.speed_in_last_step)
         self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
+        if cmd is not None:
+            self.v_target = min(self.v_target, cmd.max_speed)
+            if cmd.lane_change and p.memory.lane_change is not None:
+                self.command = cmd._replace(lane_change=0)  # started: once
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:

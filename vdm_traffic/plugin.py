@@ -28,7 +28,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Mapping, Union
 
-from vdm_traffic.agents import DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo, act_batch
+from vdm_traffic.agents import Command, DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo, act_batch
 from vdm_traffic.driver.driver import DriverConfig
 from vdm_traffic.errors import one_line
 from vdm_traffic.outputs import write_run_files
@@ -86,35 +86,12 @@ class DynamicVehicles(StepListener):
         """Called by SUMO at the end of every simulationStep (never call simulationStep here)."""
         now = self.sumo.time
         self.steps += 1
-        self._handle(self.sumo.events(), now)
+        handle_events(self, self.sumo.events(), now)
         active = [a for a in self.agents.values() if a.status.phase == "active"]
         for agent in active:
             agent.after_step(self.sumo)
         self._drive(active, now)
         return True
-
-    def _handle(self, ev: StepEvents, t: float) -> None:
-        for vid in ev.departed:
-            agent = self.agents.get(vid)
-            if agent is not None and agent.status.phase == "pending":
-                agent.start(self.sumo, t)
-        for c in ev.collisions:
-            event = {"t": t, "collider": c.collider, "victim": c.victim, "type": c.kind, "lane": c.lane}
-            self.events.append({"event": "collision", **event})
-            for vid in (c.collider, c.victim):
-                if self._active(vid):
-                    self.agents[vid].collisions.append(event)
-                    self._end(vid, "collision", t, remove=True)
-        for vid in ev.teleported:
-            self.events.append({"event": "teleport", "t": t, "vehicle": vid})
-            if self._active(vid):
-                self._end(vid, "teleported", t, remove=True)
-        for vid in ev.arrived:  # SUMO also lists vehicles it removed (--time-to-teleport.remove): not on the last edge
-            if self._active(vid):
-                arrived = self.agents[vid].on_last_edge()
-                if not arrived:
-                    self.events.append({"event": "removed", "t": t, "vehicle": vid})
-                self._end(vid, "arrived" if arrived else "removed", t)
 
     def _drive(self, agents: list, t: float) -> None:
         driving = []
@@ -169,6 +146,15 @@ class DynamicVehicles(StepListener):
             raise ValueError(f"vehicle {vid!r} is not driven by the model now ({agent.status.phase})")
         agent.override(self.sumo, self.sumo.time, checked_controls(vid, throttle, brake, steer))
 
+    def command(self, vid: str, lane_change: int = 0, max_speed: float | None = None) -> None:
+        """Tactical decisions from outside (from now on SUMO's lane-change wishes are ignored for
+        `vid`): lane_change +1 / -1 starts a change to the left / right lane when there is one;
+        max_speed [m/s] caps the speed the driver targets (below SUMO's safe speed); None: no cap."""
+        agent = self._agent(vid)
+        if not isinstance(agent, DynamicEgo) or lane_change not in (-1, 0, 1):
+            raise ValueError(f"command({vid!r}): a dynamic vehicle and lane_change -1, 0 or 1")
+        agent.command = Command(lane_change, math.inf if max_speed is None else float(max_speed))
+
     def state(self, vid: str) -> EgoSnapshot:
         """The model state at the end of the coming step (where SUMO shows the car after the next
         simulationStep), the forces of its last substep and the controls that produced it."""
@@ -214,3 +200,28 @@ class DynamicVehicles(StepListener):
         if remove:
             self.sumo.remove(vid)
         self.agents[vid].end(reason, t)
+
+
+def handle_events(plugin: "DynamicVehicles", ev: StepEvents, t: float) -> None:
+    """Departures (vehicles of the plug-in are taken over), collisions, teleports, arrivals of the step just run."""
+    for vid in ev.departed:
+        agent = plugin.agents.get(vid)
+        if agent is not None and agent.status.phase == "pending":
+            agent.start(plugin.sumo, t)
+    for c in ev.collisions:
+        event = {"t": t, "collider": c.collider, "victim": c.victim, "type": c.kind, "lane": c.lane}
+        plugin.events.append({"event": "collision", **event})
+        for vid in (c.collider, c.victim):
+            if plugin._active(vid):
+                plugin.agents[vid].collisions.append(event)
+                plugin._end(vid, "collision", t, remove=True)
+    for vid in ev.teleported:
+        plugin.events.append({"event": "teleport", "t": t, "vehicle": vid})
+        if plugin._active(vid):
+            plugin._end(vid, "teleported", t, remove=True)
+    for vid in ev.arrived:  # SUMO also lists vehicles it removed (--time-to-teleport.remove): not on the last edge
+        if plugin._active(vid):
+            arrived = plugin.agents[vid].on_last_edge()
+            if not arrived:
+                plugin.events.append({"event": "removed", "t": t, "vehicle": vid})
+            plugin._end(vid, "arrived" if arrived else "removed", t)
