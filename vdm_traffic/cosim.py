@@ -27,9 +27,10 @@ import numpy as np
 
 from vdm_traffic import __version__
 from vdm_traffic.errors import one_line
-from vdm_traffic.driver.driver import (DriverMemory, LaneChange, delay_line_for, drive, understeer_gradient)
+from vdm_traffic.driver.driver import DriverMemory, delay_line_for, drive, understeer_gradient
 from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
-from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
+from vdm_traffic.driver.path import LanePath
+from vdm_traffic.driver.planner import next_target_speed, plan  # noqa: F401 - next_target_speed re-exported
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
 from vdm_traffic.recording import Recorder, rows_of, table_columns, write_fcd, write_json, write_table
@@ -42,8 +43,6 @@ from vdm_traffic.vehicle.integrate import step as vehicle_step, stepper, substep
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params,
                                        stack_fields, stack_params, stack_states, unstack_state)
 
-PATH_AHEAD_TIME = 8.0  # s of driving the reference path covers (at least PATH_AHEAD_MIN m)
-PATH_AHEAD_MIN = 120.0  # m
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
 # numpy's per-call cost makes a batch step (with stacking and unstacking) cost ~1 ms + 9 us per
 # ego, one float-kernel step ~20 us (0.1 s step of 5 substeps): the batch wins from about 80 egos
@@ -57,26 +56,6 @@ def _in_junction(sumo: Sumo, lane: str) -> bool:
     if lane.startswith(":"):
         return True
     return bool(lane) and sumo.lane_length(lane) < JUNCTION_LANE_LENGTH
-
-
-def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float) -> float:
-    """The speed to reach one step from now, from SUMO's wanted speed.
-
-    SUMO computed `v_wanted` (getSpeedWithoutTraCI) during the last step from the state it had
-    then (speed `v_then`): Krauss-style, v_wanted = clip(v_free, v_then - decel dt, v_then + accel dt).
-    Where it is inside that band it is an absolute target (speed limit, safe speed behind a
-    leader) and is followed as such; where it sits at a bound SUMO is accelerating or braking
-    as hard as it allows, and that rate is applied from the present speed. (Taking the value
-    as the next target everywhere halves every braking; taking its rate everywhere
-    oscillates at speed limits.)
-    """
-    band = 1e-3
-    if v_wanted >= v_then + accel * dt - band:
-        return v_now + (v_wanted - v_then)
-    if v_wanted <= v_then - decel * dt + band:
-        v = v_now + (v_wanted - v_then)
-        return v if v > 0.0 else 0.0
-    return v_wanted
 
 
 @dataclass
@@ -148,7 +127,6 @@ class CoSimulation:
         tau = road.grade_filter_time
         self._grade_gain = min(self.dt / tau, 1.0) if tau > 0 else 1.0  # first-order low-pass per step
         self._max_grade, self._bank, self._friction = road.max_grade, road.bank, road.friction
-        self._curve_accel, self._curve_decel = self.cfg.curve_lateral_accel, self.cfg.curve_decel
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -233,12 +211,9 @@ class CoSimulation:
         # grade: SUMO's slope, low-pass filtered and clamped (noisy elevation data)
         self._update_grade(run, r.slope)
         run.road = self._road(run, r.edge)
-        self._update_path(sumo, run, r, t)
-        v_sumo = next_target_speed(r.v_desired, run.speed_in_last_step, run.state.vx, run.cf_accel,
-                                   run.cf_decel, self.dt)
-        cap = run.path.speed_cap(run.memory.s, self._curve_accel, self._curve_decel)
-        run.curve_limited = cap < v_sumo
-        run.v_target = cap if run.curve_limited else v_sumo
+        p = plan(sumo, run.id, run.route, r, run.state, run.memory, run.path, self.cfg, run.mp, t, self.dt,
+                 run.cf_accel, run.cf_decel, run.speed_in_last_step)
+        run.path, run.memory, run.v_target, run.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
         return True
 
     def _after_step(self, sumo: Sumo, ev) -> None:
@@ -348,67 +323,6 @@ class CoSimulation:
         if params is None:
             params = self._stacked[key] = stack_params([r.mp for r in runs])
         return params
-
-    def _update_path(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
-        cfg, state, memory = self.cfg, run.state, run.memory
-        ahead = state.vx * PATH_AHEAD_TIME
-        ahead = ahead if ahead > PATH_AHEAD_MIN else PATH_AHEAD_MIN
-        lc = memory.lane_change
-        if lc is not None and lc.done(memory.s):
-            memory = memory._replace(lane_change=None, last_lane_change_end=t)
-        on_normal_lane = bool(r.lane) and not r.lane.startswith(":")
-        path = run.path
-        wish = r.lane_change_wish
-        if wish != memory.wish:
-            memory = memory._replace(wish=wish, wish_since=t)
-        if memory.lane_change is None:
-            target = r.lane_index + wish
-            confirmed = r.wish_urgent or t - memory.wish_since >= cfg.lane_change_confirm
-            moving = r.wish_strategic or state.vx >= cfg.lane_change_min_speed
-            if (wish and confirmed and moving and on_normal_lane
-                    and t - memory.last_lane_change_end >= cfg.lane_change_cooldown
-                    and 0 <= target < sumo.edge_lane_count(r.edge)):
-                best = sumo.best_lanes(run.id)
-                target_lane = f"{r.edge}_{target}"
-                if r.wish_strategic or self._keeps_route(best, r.lane, target_lane, ahead):
-                    candidate = self._path_from(sumo, run, target_lane, r.route_index, ahead + r.lane_pos,
-                                                best.get(target_lane))
-                    path = candidate
-                    proj = path.project(*front_from_cog(state.x, state.y, state.yaw, run.mp.cog_to_front))
-                    length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
-                    memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
-                                             hint=proj.segment, s=proj.s, lat_integral=0.0)
-            elif path is None or (on_normal_lane and sumo.lane_edge(r.lane) not in path.edges):
-                # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
-                path = self._path_from(sumo, run, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
-                memory = memory._replace(hint=None)
-        if path is not None and memory.hint is not None:
-            remaining = path.length - memory.s
-            if remaining < 0.5 * ahead and sumo.lane_edge(path.lanes[-1]) != run.route[-1]:
-                lane = path.lane_at(memory.s)
-                start = path.lane_starts[path.lanes.index(lane)]
-                path = self._path_from(sumo, run, lane, r.route_index, ahead + memory.s - start)
-                memory = memory._replace(hint=None)
-        run.path, run.memory = path, memory
-
-    @staticmethod
-    def _keeps_route(best: dict, lane: str, target: str, ahead: float) -> bool:
-        """A discretionary lane change may not lead into a lane that ends on the route soon
-        (SUMO would then stop the ego at its end, waiting for a change back)."""
-        if target not in best or lane not in best:
-            return False
-        return best[target].length >= min(best[lane].length, ahead + 100.0)
-
-    def _path_from(self, sumo: Sumo, run: EgoRun, lane: str, route_index: int, ahead: float,
-                   best=None) -> LanePath:
-        """The reference path from the start of `lane` along the route, `ahead` m long (or to the
-        route end), through the lanes SUMO rates best for the route where it says."""
-        if not lane:
-            raise SumoError(f"ego {run.id!r} is off the road network")
-        if best is None and not lane.startswith(":"):
-            best = sumo.best_lanes(run.id).get(lane)
-        lanes = plan_lanes(sumo, lane, run.route, route_index, ahead, best.lanes if best else ())
-        return build_path(sumo, lanes)
 
     # -- recording -------------------------------------------------------------------------
     def _record(self, sumo: Sumo, run: EgoRun, r: EgoReading, t: float) -> None:
