@@ -1,0 +1,182 @@
+"""Driving quality of the dynamic ego against SUMO's own (kinematic) ego, per scenario.
+
+Runs the shipped scenarios (sumo_scenarios/*/scenario.toml) and, where ../shared/scenarios is
+present, the real maps of tests/test_shared_scenarios.py, each in both modes through the CLI
+(`vdm-traffic run --mode dynamic|kinematic`, one process per run), and prints per scenario and ego:
+
+  tt_ratio    travel time dynamic / kinematic (or distance-normalised mean speeds when an ego
+              does not arrive in both modes: kinematic mean speed / dynamic mean speed)
+  curve%      share of the dynamic ego's time it drives below SUMO's wish for a curve
+  ay_p99      p99 |ay|, m/s^2
+  ay_excess   p99 of (realised |ay| - planned v^2 |kappa_path|) where |ay| > 1 m/s^2 (path columns)
+  hard_brk    rows with ax < -6 m/s^2 not asked for by SUMO (its wanted speed asks < 4.5 m/s^2)
+  jerk_rms    longitudinal jerk RMS (d ax / dt), m/s^3
+  pedal/min   throttle <-> brake switches per minute (coasting in between does not reset one)
+  rpm         median engine rpm while cruising (|ax| < 0.2, vx > 15 m/s)
+  lc / rev    lane changes (same-edge lane index changes) / A->B->A reversals within 30 s
+  off_rms/max lateral offset from SUMO's lane centre (summary metrics: outside lane changes and junctions)
+
+Usage: python tools/driving_quality.py [--only NAME ...] [--no-shared] [--keep DIR] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "sumo_scenarios"
+SHARED = ROOT.parent / "shared" / "scenarios"
+# as in tests/test_shared_scenarios.py: (config, ego, simulated seconds)
+SHARED_CASES = {
+    "bologna": ("bologna_acosta/acosta.sumocfg", "Togliatti_10_7", 400.0),
+    "hamburg": ("hamburg_tavf/hamburg.sumocfg", "PKW208", 400.0),
+    "ingolstadt": ("resco_ingolstadt21/ingolstadt21.sumocfg", "randUni10474:1", 450.0),
+    "monaco": ("most_monaco_3d/most3d.sumocfg", "veh150", 450.0),
+}
+COLUMNS = ("tt_ratio", "curve%", "ay_p99", "ay_excess", "hard_brk", "jerk_rms", "pedal/min", "rpm", "lc", "rev",
+           "off_rms", "off_max", "ax_min", "end")
+
+
+def scenarios(only: list[str] | None, shared: bool, work: Path) -> dict[str, Path]:
+    found = {p.parent.name: p for p in sorted(SHIPPED.glob("*/scenario.toml"))}
+    if shared and SHARED.is_dir():
+        for name, (config, ego, duration) in SHARED_CASES.items():
+            toml = work / f"{name}.toml"
+            toml.write_text(f'[sumo]\nconfig = "{(SHARED / config).as_posix()}"\nduration = {duration}\n'
+                            f'[[ego]]\nid = "{ego}"\npreset = "midsize-sedan"\n')
+            found[name] = toml
+    return {k: v for k, v in found.items() if not only or k in only}
+
+
+def run(scenario: Path, mode: str, out: Path) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "vdm_traffic.cli", "run", str(scenario), "--mode", mode,
+                           "--out", str(out), "--quiet"], capture_output=True, text=True, cwd=ROOT)
+    if not (out / "summary.json").is_file():
+        raise RuntimeError(f"{scenario} ({mode}) wrote no summary: {proc.stderr.strip()[-400:]}")
+    return json.loads((out / "summary.json").read_text())
+
+
+def trajectory(out: Path, ego: str) -> dict[str, np.ndarray]:
+    from vdm_traffic.recording import rows_of, table_columns
+    import pyarrow.parquet as pq
+    return rows_of(table_columns(pq.read_table(out / "trajectory.parquet")), ego)
+
+
+def lane_changes(c: dict[str, np.ndarray], window: float = 30.0) -> tuple[int, int]:
+    """(changes, reversals): same-edge lane index changes, and changes back to the lane left
+    less than `window` s before."""
+    lanes, edges, t = c["lane"], c["edge"], c["t"]
+    changes = []
+    for i in range(1, len(t)):
+        if edges[i] == edges[i - 1] and lanes[i] != lanes[i - 1] and not str(edges[i]).startswith(":"):
+            changes.append((t[i], str(lanes[i - 1]), str(lanes[i])))
+    rev = sum(1 for a, b in zip(changes, changes[1:]) if b[2] == a[1] and b[0] - a[0] <= window)
+    return len(changes), rev
+
+
+def pedal_switches(throttle: np.ndarray, brake: np.ndarray, threshold: float = 0.02) -> int:
+    state, n = 0, 0
+    for th, br in zip(throttle, brake):
+        s = 1 if th > threshold else (-1 if br > threshold else 0)
+        if s and state and s != state:
+            n += 1
+        if s:
+            state = s
+    return n
+
+
+def quality(c: dict[str, np.ndarray], dt: float) -> dict[str, float]:
+    t, vx, ax, ay = c["t"], c["vx"], c["ax"], c["ay"]
+    minutes = max((t[-1] - t[0]) / 60.0, 1e-9) if len(t) else 1e-9
+    q: dict[str, float] = {}
+    q["curve%"] = 100.0 * float(np.mean(c["curve_limited"])) if len(t) else float("nan")
+    q["ay_p99"] = float(np.percentile(np.abs(ay), 99)) if len(t) else float("nan")
+    if "path_curvature" in c and len(t):
+        planned = vx * vx * np.abs(c["path_curvature"])
+        m = (np.abs(ay) > 1.0) & np.isfinite(planned)
+        q["ay_excess"] = float(np.percentile(np.abs(ay[m]) - planned[m], 99)) if m.any() else 0.0
+    else:
+        q["ay_excess"] = float("nan")
+    asked = (vx - c["v_desired"]) / dt  # SUMO's own wish for the coming step, as a deceleration
+    q["hard_brk"] = int(np.sum((ax < -6.0) & (asked < 4.5)))
+    q["jerk_rms"] = float(np.sqrt(np.mean((np.diff(ax) / dt) ** 2))) if len(t) > 1 else float("nan")
+    q["pedal/min"] = pedal_switches(c["throttle"], c["brake"]) / minutes
+    cruise = (np.abs(ax) < 0.2) & (vx > 15.0)
+    q["rpm"] = float(np.median(c["rpm"][cruise])) if cruise.any() else float("nan")
+    q["lc"], q["rev"] = lane_changes(c)
+    q["ax_min"] = float(np.min(ax)) if len(t) else float("nan")
+    return q
+
+
+def measure(name: str, scenario: Path, work: Path, keep: Path | None) -> list[dict]:
+    base = keep or work
+    summaries = {mode: run(scenario, mode, base / f"{name}-{mode}") for mode in ("dynamic", "kinematic")}
+    rows = []
+    for ego, dyn in summaries["dynamic"]["egos"].items():
+        kin = summaries["kinematic"]["egos"].get(ego, {})
+        row = {"scenario": name, "ego": ego}
+        for mode, s in summaries.items():
+            c = trajectory(base / f"{name}-{mode}", ego)
+            q = quality(c, s["step_length"])
+            row.update({f"{k}_{mode[:3]}": v for k, v in q.items()})
+        tt_d, tt_k = dyn.get("travel_time_s"), kin.get("travel_time_s")
+        if dyn.get("end_reason") == "arrived" and kin.get("end_reason") == "arrived" and tt_d and tt_k:
+            row["tt_ratio"] = tt_d / tt_k
+        elif dyn.get("mean_speed_mps") and kin.get("mean_speed_mps"):
+            row["tt_ratio"] = kin["mean_speed_mps"] / dyn["mean_speed_mps"]
+        else:
+            row["tt_ratio"] = float("nan")
+        row["off_rms"], row["off_max"] = dyn.get("lateral_offset_rms_m"), dyn.get("lateral_offset_max_m")
+        row["end"] = f"{dyn.get('end_reason')}/{kin.get('end_reason')}"
+        row["collisions"], row["teleports"] = dyn.get("collisions"), dyn.get("teleports")
+        rows.append(row)
+    return rows
+
+
+def fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if v != v else f"{v:.0f}" if abs(v) >= 100 else f"{v:.2f}"
+    return str(v)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", nargs="*", help="scenario names (folder names; bologna, hamburg, ingolstadt, monaco)")
+    ap.add_argument("--no-shared", action="store_true", help="skip the real maps of ../shared/scenarios")
+    ap.add_argument("--keep", type=Path, help="keep the runs in this directory")
+    ap.add_argument("--json", type=Path, help="also write the rows as JSON")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        if args.keep:
+            args.keep.mkdir(parents=True, exist_ok=True)
+        rows = []
+        for name, scenario in scenarios(args.only, not args.no_shared, work).items():
+            rows.extend(measure(name, scenario, work, args.keep))
+    head = ["scenario", "ego", "tt_ratio", "curve%", "ay_p99", "ay_excess", "hard_brk", "jerk_rms", "pedal/min",
+            "rpm", "lc", "rev", "off_rms", "off_max", "ax_min", "end"]
+    print("dynamic ego (kinematic = SUMO's own ego in brackets)")
+    print(" | ".join(head))
+    for r in rows:
+        cells = []
+        for h in head:
+            if f"{h}_dyn" in r:
+                cells.append(f"{fmt(r[f'{h}_dyn'])} ({fmt(r[f'{h}_kin'])})" if h not in ("curve%", "ay_excess")
+                             else fmt(r[f"{h}_dyn"]))
+            else:
+                cells.append(fmt(r.get(h)))
+        print(" | ".join(cells))
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
