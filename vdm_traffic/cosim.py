@@ -83,6 +83,7 @@ class EgoRun:
     road: Road = Road()  # road under the ego for the coming step
     curve_limited: bool = False  # the driver slows below SUMO's wish for a curve ahead
     v_target: float = 0.0  # m/s, speed to reach by the end of the coming step
+    v_curve: float = math.nan  # m/s, the speed the reference path allows (recorded)
     prev_yaw: float | None = None
     delay_line: Any = None
     step_vehicle: Any = None  # the vehicle model over one control period (integrate.stepper)
@@ -212,8 +213,9 @@ class CoSimulation:
         self._update_grade(run, r.slope)
         run.road = self._road(run, r.edge)
         p = plan(sumo, run.id, run.route, r, run.state, run.memory, run.path, self.cfg, run.mp, t, self.dt,
-                 run.cf_accel, run.cf_decel, run.speed_in_last_step)
+                 run.cf_accel, run.cf_decel, run.speed_in_last_step, run.ego.vehicle.width)
         run.path, run.memory, run.v_target, run.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
+        run.v_curve = p.v_curve
         return True
 
     def _after_step(self, sumo: Sumo, ev) -> None:
@@ -333,12 +335,15 @@ class CoSimulation:
                          c.steer * mp.max_steer, s.gear + 1, f.engine_rpm, f.drive, f.brake, f.aero, f.roll, f.grade,
                          f.lateral_front, f.lateral_rear)
             lane_change, curve = run.memory.lane_change is not None, run.curve_limited
+            kappa = run.path.curvature(run.memory.s - mp.cog_to_front) if run.path is not None else math.nan
+            v_curve = run.v_curve if math.isfinite(run.v_curve) else math.nan
         else:
             row_state = self._kinematic_row(run, r)
             lane_change = curve = False
+            kappa = v_curve = math.nan
         self.recorder.add((t, run.id, *row_state, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
                            r.leader, r.gap, r.leader_speed, r.slope, run.grade, _in_junction(sumo, r.lane),
-                           lane_change, curve))
+                           lane_change, curve, kappa, v_curve))
 
     def _kinematic_row(self, run: EgoRun, r: EgoReading) -> tuple:
         """SUMO drives: the same columns, derived (inverse model for pedals and forces)."""

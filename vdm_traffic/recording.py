@@ -66,7 +66,7 @@ TRAJECTORY_COLUMNS = (
     "t", "ego", "x", "y", "z", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "throttle", "brake", "steer", "delta",
     "gear", "rpm", "f_drive", "f_brake", "f_aero", "f_roll", "f_grade", "f_yf", "f_yr", "edge", "lane", "lane_pos",
     "lateral_offset", "v_desired", "leader", "gap", "leader_speed", "slope", "grade", "in_junction", "lane_change",
-    "curve_limited",
+    "curve_limited", "path_curvature", "v_curve",
 )
 STRING_COLUMNS = {"ego", "edge", "lane", "leader"}
 _BOOL_COLUMNS = {"in_junction", "lane_change", "curve_limited"}

@@ -8,17 +8,30 @@ adapter's cached network reads and `best_lanes`) and the step's `EgoReading`.
 
 from __future__ import annotations
 
-import math
+from bisect import bisect_right
 from typing import NamedTuple, Protocol, Sequence
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
+from vdm_traffic.driver.reference import DrivePath, drive_path
+from vdm_traffic.driver.speed_profile import braking_profile, curve_speed
 from vdm_traffic.sumo.adapter import EgoReading, SumoError
 from vdm_traffic.sumo.convert import front_from_cog
 from vdm_traffic.vehicle.state import ModelParams, VehicleState
 
-PATH_AHEAD_TIME = 8.0  # s of driving the reference path covers (at least PATH_AHEAD_MIN m)
+PATH_AHEAD_TIME = 8.0  # s of driving a path covers beyond the look-ahead (rebuilt about this often)
 PATH_AHEAD_MIN = 120.0  # m
+PATH_BEHIND = 30.0  # m of the current lane behind the ego kept in the smoothed path
+LOOKAHEAD_TIME = 2.0  # s: the look-ahead is the braking distance at curve_decel plus this much driving
+LOOKAHEAD_EXTRA = 50.0  # m on top
+BLEND_TIME, BLEND_MIN = 3.0, 40.0  # s, m: a rebuilt path returns from the ego's offset over this
+DEFAULT_LANE_WIDTH = 3.2  # m, when the network does not say
+DEFAULT_VEHICLE_WIDTH = 1.8  # m
+
+
+def lookahead(v: float, decel: float) -> float:
+    """Distance [m] the speed profile must cover: v^2/(2 decel) + LOOKAHEAD_TIME v + LOOKAHEAD_EXTRA."""
+    return v * v / (2.0 * decel) + LOOKAHEAD_TIME * v + LOOKAHEAD_EXTRA
 
 
 class PlanNetwork(Protocol):
@@ -37,6 +50,7 @@ class Plan(NamedTuple):
     memory: DriverMemory
     v_target: float  # m/s, speed to reach by the end of the coming step
     curve_limited: bool  # the driver slows below SUMO's wish for a curve ahead
+    v_curve: float = float("inf")  # m/s, the speed the path allows at the end of the step
 
 
 def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float) -> float:
@@ -59,22 +73,37 @@ def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float
     return v_wanted
 
 
-def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState, memory: DriverMemory,
-         path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float, cf_accel: float,
-         cf_decel: float, speed_in_last_step: float) -> Plan:
-    """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target."""
-    path, memory = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t)
+def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
+         memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float,
+         cf_accel: float, cf_decel: float, speed_in_last_step: float,
+         vehicle_width: float = DEFAULT_VEHICLE_WIDTH) -> Plan:
+    """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
+
+    The speed to reach is SUMO's (next_target_speed), capped by the path's speed profile read
+    at the front bumper's position at the end of the step, on the path it was built for; the
+    cap never brakes harder than the vType's decel (SUMO itself may)."""
+    decel = min(cfg.curve_decel, cf_decel)
+    path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
+                                       vehicle_width)
+    v = state.vx if state.vx > 0.0 else 0.0
     v_sumo = next_target_speed(reading.v_desired, speed_in_last_step, state.vx, cf_accel, cf_decel, dt)
-    cap = path.speed_cap(memory.s, cfg.curve_lateral_accel, cfg.curve_decel)
-    curve_limited = cap < v_sumo
-    return Plan(path, memory, cap if curve_limited else v_sumo, curve_limited)
+    # memory.s is the last control period's projection (one step old) unless the path is new
+    s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
+    v_curve = path.speed(s_end) if isinstance(path, DrivePath) else path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
+    floor = state.vx - cf_decel * dt
+    if v_curve < floor:
+        v_curve = floor
+    curve_limited = v_curve < v_sumo
+    return Plan(path, memory, v_curve if curve_limited else v_sumo, curve_limited, v_curve)
 
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
                  memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams,
-                 t: float) -> tuple[LanePath, DriverMemory]:
-    ahead = state.vx * PATH_AHEAD_TIME
-    ahead = ahead if ahead > PATH_AHEAD_MIN else PATH_AHEAD_MIN
+                 t: float, decel: float, width: float) -> tuple[LanePath, DriverMemory, bool]:
+    v = state.vx if state.vx > 0.0 else 0.0
+    need = lookahead(v, decel)
+    ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
+    front = front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front)
     lc = memory.lane_change
     if lc is not None and lc.done(memory.s):
         memory = memory._replace(lane_change=None, last_lane_change_end=t)
@@ -82,6 +111,7 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
     wish = r.lane_change_wish
     if wish != memory.wish:
         memory = memory._replace(wish=wish, wish_since=t)
+    fresh = False
     if memory.lane_change is None:
         target = r.lane_index + wish
         confirmed = r.wish_urgent or t - memory.wish_since >= cfg.lane_change_confirm
@@ -92,26 +122,65 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
             best = net.best_lanes(ego_id)
             target_lane = f"{r.edge}_{target}"
             if r.wish_strategic or keeps_route(best, r.lane, target_lane, ahead):
-                path = path_from(net, ego_id, route, target_lane, r.route_index, ahead + r.lane_pos,
-                                 best.get(target_lane))
-                proj = path.project(*front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front))
+                raw = path_from(net, ego_id, route, target_lane, r.route_index, ahead + r.lane_pos,
+                                best.get(target_lane))
+                path = reference_path(net, raw, front, None, cfg, decel, width, v)
+                proj = path.project(*front, path.node_hint(r.lane_pos))
                 length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
                 memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
                                          hint=proj.segment, s=proj.s, lat_integral=0.0)
+                fresh = True
         elif path is None or (on_normal_lane and net.lane_edge(r.lane) not in path.edges):
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
-            path = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
-            memory = memory._replace(hint=None)
-    if path is not None and memory.hint is not None:
+            raw = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
+            path = reference_path(net, raw, front, "here", cfg, decel, width, v)
+            memory, fresh = _on(path, front, memory, max(r.lane_pos, 0.0)), True
+    if not fresh and path is not None and memory.hint is not None:
         remaining = path.length - memory.s
-        if remaining < 0.5 * ahead and net.lane_edge(path.lanes[-1]) != route[-1]:
+        if remaining < need and net.lane_edge(path.lanes[-1]) != route[-1]:
             lane = path.lane_at(memory.s)
             start = path.lane_starts[path.lanes.index(lane)]
-            path = path_from(net, ego_id, route, lane, r.route_index, ahead + memory.s - start)
-            memory = memory._replace(hint=None)
+            raw = path_from(net, ego_id, route, lane, r.route_index, ahead + memory.s - start)
+            old_offset = path.offset_at(memory.s) if isinstance(path, DrivePath) else 0.0
+            path = reference_path(net, raw, front, old_offset, cfg, decel, width, v)
+            memory, fresh = _on(path, front, memory, memory.s - start), True
     if path is None:
         raise SumoError(f"ego {ego_id!r}: no reference path")
-    return path, memory
+    return path, memory, fresh
+
+
+def _on(path: "DrivePath", front: tuple[float, float], memory: DriverMemory, s_guess: float) -> DriverMemory:
+    """Memory with the projection of the front bumper onto the new path (no stale arc length)."""
+    proj = path.project(*front, path.node_hint(s_guess))
+    return memory._replace(hint=proj.segment, s=proj.s)
+
+
+def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], offset, cfg: DriverConfig,
+                   decel: float, width: float, v: float) -> "DrivePath":
+    """The smoothed path over the centreline path `raw`, with its speed profile. `offset`: the
+    offset from the centreline the line keeps at the ego (a number: the reference driven so far;
+    "here": where the ego is, within the corridor; None: the centreline, for a lane change)."""
+    proj = raw.project(*front)
+    widths = [lane_width(net, lane) for lane in raw.lanes]
+    corridor = [max(0.5 * (w - width), 0.0) for w in widths]
+    s_car = proj.s
+    if offset == "here":
+        lane_e = corridor[max(bisect_right(raw.lane_starts, s_car) - 1, 0)]
+        offset = min(max(proj.offset, -lane_e), lane_e)
+    blend = max(BLEND_MIN, BLEND_TIME * v)
+    path = drive_path(raw, corridor, s_car - PATH_BEHIND, s_car, float(offset or 0.0), blend)
+    v_allowed = curve_speed(path.kappa, cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low,
+                            cfg.curve_speed_high)
+    path.profile = braking_profile(v_allowed, path.node_spacing, decel).tolist()
+    return path
+
+
+def lane_width(net: PlanNetwork, lane: str) -> float:
+    get = getattr(net, "lane_width", None)
+    if get is None:
+        return DEFAULT_LANE_WIDTH
+    w = get(lane)
+    return w if w > 0.0 else DEFAULT_LANE_WIDTH
 
 
 def keeps_route(best: dict, lane: str, target: str, ahead: float) -> bool:

@@ -132,6 +132,7 @@ class Sumo:
         self._lane_edge: dict[str, str] = {}
         self._lane_count: dict[str, int] = {}
         self._lengths: dict[str, float] = {}
+        self._widths: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
         self._open = True
 
@@ -288,6 +289,12 @@ class Sumo:
         if length is None:
             length = self._lengths[lane] = float(self._lane.getLength(lane))
         return length
+
+    def lane_width(self, lane: str) -> float:
+        width = self._widths.get(lane)
+        if width is None:
+            width = self._widths[lane] = float(self._lane.getWidth(lane))
+        return width
 
     def lane_links(self, lane: str) -> tuple[tuple[str, str], ...]:
         """(next lane, internal via lane or '') for each link leaving `lane`."""

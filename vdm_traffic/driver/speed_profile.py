@@ -1,0 +1,42 @@
+"""The speed the reference path allows: a comfortable lateral acceleration that falls with
+speed, and comfortable braking into curves.
+
+Drivers accept less lateral acceleration the faster they go: the envelope of naturalistic and
+test-track driving falls roughly linearly with speed (Reymond et al. 2001, "Role of lateral
+acceleration in curve driving", Human Factors 43(3); Bosetti, Da Lio, Saroldi 2014, "On the
+human control of vehicles: an experimental study of acceleration", European Transport Research
+Review 6). Here: `curve_lateral_accel` (4 m/s^2) up to `curve_speed_low` (14 m/s, 50 km/h),
+falling linearly to `curve_lateral_accel_high` (2 m/s^2) at `curve_speed_high` (33.3 m/s,
+120 km/h), constant beyond. Braking into curves at `curve_decel` (2.5 m/s^2, a comfortable
+service braking; never more than the vType's decel) is a backward pass over the path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def comfortable_lateral_accel(v, a_low: float, a_high: float, v_low: float, v_high: float):
+    """a_y [m/s^2] drivers accept at speed v [m/s] (scalar or array)."""
+    f = np.clip((np.asarray(v, float) - v_low) / max(v_high - v_low, 1e-9), 0.0, 1.0)
+    return a_low + f * (a_high - a_low)
+
+
+def curve_speed(kappa: np.ndarray, a_low: float, a_high: float, v_low: float, v_high: float) -> np.ndarray:
+    """Highest v with v^2 |kappa| <= a_y(v) per node (a_y falling linearly between v_low and v_high)."""
+    k = np.maximum(np.abs(np.asarray(kappa, float)), 1e-9)
+    v = np.sqrt(a_low / k)  # where a_y(v) = a_low
+    slope = (a_low - a_high) / max(v_high - v_low, 1e-9)
+    # in the linear part: k v^2 + slope v - (a_low + slope v_low) = 0
+    c = a_low + slope * v_low
+    v_lin = (-slope + np.sqrt(slope * slope + 4.0 * k * c)) / (2.0 * k)
+    v = np.where(v > v_low, v_lin, v)
+    v = np.where(v > v_high, np.sqrt(a_high / k), v)
+    return v
+
+
+def braking_profile(v_allowed: np.ndarray, ds: float, decel: float) -> np.ndarray:
+    """v_i^2 <= v_j^2 + 2 decel (s_j - s_i) for all j >= i: reach every node's speed by braking at decel."""
+    v2 = np.asarray(v_allowed, float) ** 2
+    ramp = 2.0 * decel * ds * np.arange(v2.size)
+    return np.sqrt(np.maximum(np.minimum.accumulate((v2 + ramp)[::-1])[::-1] - ramp, 0.0))
