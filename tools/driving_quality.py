@@ -8,7 +8,8 @@ present, the real maps of tests/test_shared_scenarios.py, each in both modes thr
               does not arrive in both modes: kinematic mean speed / dynamic mean speed)
   curve%      share of the dynamic ego's time it drives below SUMO's wish for a curve
   ay_p99      p99 |ay|, m/s^2
-  ay_excess   p99 of (realised |ay| - planned v^2 |kappa_path|) where |ay| > 1 m/s^2 (path columns)
+  ay_excess   p99 of (realised |ay| - planned v^2 |kappa_path|) where |ay| > 1 m/s^2, outside lane changes
+  lc_ay       largest |ay| during lane changes, m/s^2
   hard_brk    rows with ax < -6 m/s^2 not asked for by SUMO (its wanted speed asks < 4.5 m/s^2)
   jerk_rms    longitudinal jerk RMS (d ax / dt), m/s^3
   pedal/min   throttle <-> brake switches per minute (coasting in between does not reset one)
@@ -40,8 +41,6 @@ SHARED_CASES = {
     "ingolstadt": ("resco_ingolstadt21/ingolstadt21.sumocfg", "randUni10474:1", 450.0),
     "monaco": ("most_monaco_3d/most3d.sumocfg", "veh150", 450.0),
 }
-COLUMNS = ("tt_ratio", "curve%", "ay_p99", "ay_excess", "hard_brk", "jerk_rms", "pedal/min", "rpm", "lc", "rev",
-           "off_rms", "off_max", "ax_min", "end")
 
 
 def scenarios(only: list[str] | None, shared: bool, work: Path) -> dict[str, Path]:
@@ -100,17 +99,20 @@ def quality(c: dict[str, np.ndarray], dt: float) -> dict[str, float]:
     q["ay_p99"] = float(np.percentile(np.abs(ay), 99)) if len(t) else float("nan")
     if "path_curvature" in c and len(t):
         planned = vx * vx * np.abs(c["path_curvature"])
-        m = (np.abs(ay) > 1.0) & np.isfinite(planned)
+        m = (np.abs(ay) > 1.0) & np.isfinite(planned) & ~c["lane_change"].astype(bool)
         q["ay_excess"] = float(np.percentile(np.abs(ay[m]) - planned[m], 99)) if m.any() else 0.0
     else:
         q["ay_excess"] = float("nan")
-    asked = (vx - c["v_desired"]) / dt  # SUMO's own wish for the coming step, as a deceleration
+    # SUMO's own wish for the coming step, as a deceleration from the speed it planned with (the last row's)
+    asked = np.concatenate([[0.0], (vx[:-1] - c["v_desired"][1:]) / dt]) if len(t) else vx
     q["hard_brk"] = int(np.sum((ax < -6.0) & (asked < 4.5)))
     q["jerk_rms"] = float(np.sqrt(np.mean((np.diff(ax) / dt) ** 2))) if len(t) > 1 else float("nan")
     q["pedal/min"] = pedal_switches(c["throttle"], c["brake"]) / minutes
     cruise = (np.abs(ax) < 0.2) & (vx > 15.0)
     q["rpm"] = float(np.median(c["rpm"][cruise])) if cruise.any() else float("nan")
     q["lc"], q["rev"] = lane_changes(c)
+    lc = c["lane_change"].astype(bool)
+    q["lc_ay"] = float(np.max(np.abs(ay[lc]))) if lc.any() else 0.0
     q["ax_min"] = float(np.min(ax)) if len(t) else float("nan")
     return q
 
@@ -161,14 +163,14 @@ def main(argv: list[str] | None = None) -> int:
         for name, scenario in scenarios(args.only, not args.no_shared, work).items():
             rows.extend(measure(name, scenario, work, args.keep))
     head = ["scenario", "ego", "tt_ratio", "curve%", "ay_p99", "ay_excess", "hard_brk", "jerk_rms", "pedal/min",
-            "rpm", "lc", "rev", "off_rms", "off_max", "ax_min", "end"]
+            "rpm", "lc", "rev", "lc_ay", "off_rms", "off_max", "ax_min", "end"]
     print("dynamic ego (kinematic = SUMO's own ego in brackets)")
     print(" | ".join(head))
     for r in rows:
         cells = []
         for h in head:
             if f"{h}_dyn" in r:
-                cells.append(f"{fmt(r[f'{h}_dyn'])} ({fmt(r[f'{h}_kin'])})" if h not in ("curve%", "ay_excess")
+                cells.append(f"{fmt(r[f'{h}_dyn'])} ({fmt(r[f'{h}_kin'])})" if h not in ("curve%", "ay_excess", "lc_ay")
                              else fmt(r[f"{h}_dyn"]))
             else:
                 cells.append(fmt(r.get(h)))

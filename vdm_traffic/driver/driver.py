@@ -22,7 +22,7 @@ from vdm_traffic.vehicle.backend import rate_limit
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
-COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3}  # the co-simulation's speed gains (manoeuvres use the class's)
+COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3, "max_jerk": 10.0, "coast_band": 0.3}  # the co-simulation's speed gains (manoeuvres use the class's)
 
 
 class DriverConfig(BaseModel):
@@ -43,6 +43,8 @@ class DriverConfig(BaseModel):
     curve_speed_low: float = Field(14.0, ge=0, description="speed up to which curve_lateral_accel holds, m/s")
     curve_speed_high: float = Field(33.3, gt=0, description="speed from which curve_lateral_accel_high holds, m/s")
     curve_decel: float = Field(2.5, gt=0, description="comfortable deceleration to slow down before a curve, m/s^2 (at most the vType's decel)")
+    intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed moving less than this around the filtered intention is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
+    intent_time: float = Field(1.0, gt=0, description="time constant of the intention filter inside the band, s")
     lane_change_time: float = Field(3.0, gt=0.5, le=10.0, description="duration of a lane change at speed, s")
     lane_change_min_length: float = Field(15.0, gt=0, description="shortest lane change, m (it progresses with distance)")
     lane_change_min_speed: float = Field(3.0, ge=0, description="no discretionary lane change below this speed, m/s")
@@ -84,6 +86,8 @@ class DriverMemory(NamedTuple):
     wish: int = 0  # SUMO's lane-change wish: +1 left, -1 right, 0 none
     wish_since: float = math.inf  # s, since when that wish holds
     accel: float = 0.0  # m/s^2, the acceleration commanded last
+    v_intent: float = math.nan  # m/s, SUMO's wanted speed with its dawdle jitter filtered out (planner)
+    braking: bool = False  # the pedal in use is the brake (hysteresis between throttle and brake)
 
 
 def lane_change_offset(lc: LaneChange | None, s: float) -> float:
@@ -131,7 +135,7 @@ def drive(
                           cfg.lateral, k_us, mp.cog_to_front)
     accel = (v_target - state.vx) / (time_to_target if time_to_target > dt else dt)
     lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
-                               cfg.longitudinal, memory.accel)
+                               cfg.longitudinal, memory.accel, memory.braking)
     wanted = lon.throttle, lon.brake, lat.steer
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(Controls(*wanted))
@@ -143,7 +147,7 @@ def drive(
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
                               memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since,
-                              lon.accel)
+                              lon.accel, memory.v_intent, lon.braking)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
 
 

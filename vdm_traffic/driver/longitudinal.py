@@ -17,6 +17,9 @@ from vdm_traffic.vehicle.state import GRAVITY, ModelParams, Road
 import math
 
 
+COAST_MIN_SPEED = 5.0  # m/s: slower, the brake does the stopping precisely
+
+
 class LongitudinalGains(BaseModel):
     """Speed-tracking gains (the defaults track SUMO's wanted speed well for passenger cars)."""
 
@@ -27,8 +30,11 @@ class LongitudinalGains(BaseModel):
     hold_speed: float = Field(0.1, gt=0, description="below this with a ~zero target the brake holds the car, m/s")
     hold_brake: float = Field(0.4, ge=0, le=1, description="brake used to hold the car at standstill")
     max_jerk: float | None = Field(None, gt=0, description="limit on the change of the commanded acceleration, "
-                                   "m/s^3 (default none: SUMO's Krauss intention itself jumps; 15 halves the jerk "
-                                   "RMS behind a sigma 0.5 leader and doubles the speed-tracking error)")
+                                   "m/s^3 (none for manoeuvres; the co-simulation uses 10, a comfortable driver's "
+                                   "jerk, tripled when the target asks for braking harder than hard_brake)")
+    hard_brake: float = Field(3.0, gt=0, description="braking demand [m/s^2] from which the jerk limit is relaxed (safety first)")
+    coast_band: float = Field(0.0, ge=0, description="deceleration demands up to this much beyond coasting are "
+                              "left to coasting (no brake), m/s^2; with it the brake is released only once drive is asked for")
 
 
 class LongitudinalCommand(NamedTuple):
@@ -36,6 +42,7 @@ class LongitudinalCommand(NamedTuple):
     brake: float
     integral: float  # controller state: integral of the speed error, m/s * s, carried to the next call
     accel: float  # m/s^2, the acceleration commanded (for the jerk limit of the next call)
+    braking: bool = False  # the brake is the pedal in use
 
 
 def road_load(v: float, mp: ModelParams, road: Road) -> tuple[float, float, float]:
@@ -70,18 +77,32 @@ def longitudinal_command(
     road: Road,
     gains: LongitudinalGains,
     accel_before: float = 0.0,
+    braking: bool = False,
 ) -> LongitudinalCommand:
     """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2];
-    the commanded acceleration moves from `accel_before` by at most max_jerk * dt."""
+    the commanded acceleration moves from `accel_before` by at most max_jerk * dt.
+
+    Coast band: a wheel force between -m coast_band and 0 (a deceleration a little beyond what
+    rolling, air and grade give) uses neither pedal; the integral does not wind up over it. The
+    brake, once applied, stays the pedal in use until drive force is asked for (no chatter)."""
     if v_target <= gains.hold_speed and v <= gains.hold_speed:
-        return LongitudinalCommand(0.0, gains.hold_brake, 0.0, 0.0)  # stand still: hold, no creep
+        return LongitudinalCommand(0.0, gains.hold_brake, 0.0, 0.0, True)  # stand still: hold, no creep
     error = v_target - v
     ki_term = gains.ki * integral
     accel = accel_target + gains.kp * error + ki_term
     if gains.max_jerk is not None:
-        accel = rate_limit(accel_before, accel, gains.max_jerk * dt)
-    throttle, brake = pedals_for_force(required_force(v, accel, mp, road), v, gear, mp)
+        rate = gains.max_jerk * (3.0 if accel_target < -gains.hard_brake else 1.0)
+        accel = rate_limit(accel_before, accel, rate * dt)
+    force = required_force(v, accel, mp, road)
+    coasting = False
+    if gains.coast_band > 0.0 and force < 0.0 and v > COAST_MIN_SPEED:
+        if not braking and force > -mp.mass * gains.coast_band:
+            force, coasting = 0.0, True
+    throttle, brake = pedals_for_force(force, v, gear, mp)
+    if coasting:
+        throttle = 0.0
     saturated = throttle > 1.0 or brake > 1.0
-    if not saturated and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
+    if not saturated and not coasting and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond
-    return LongitudinalCommand(throttle if throttle < 1.0 else 1.0, brake if brake < 1.0 else 1.0, integral, accel)
+    return LongitudinalCommand(throttle if throttle < 1.0 else 1.0, brake if brake < 1.0 else 1.0, integral, accel,
+                               brake > 0.0)

@@ -8,6 +8,7 @@ adapter's cached network reads and `best_lanes`) and the step's `EgoReading`.
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from typing import NamedTuple, Protocol, Sequence
 
@@ -25,6 +26,7 @@ PATH_BEHIND = 30.0  # m of the current lane behind the ego kept in the smoothed 
 LOOKAHEAD_TIME = 2.0  # s: the look-ahead is the braking distance at curve_decel plus this much driving
 LOOKAHEAD_EXTRA = 50.0  # m on top
 BLEND_TIME, BLEND_MIN = 3.0, 40.0  # s, m: a rebuilt path returns from the ego's offset over this
+FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
 DEFAULT_LANE_WIDTH = 3.2  # m, when the network does not say
 DEFAULT_VEHICLE_WIDTH = 1.8  # m
 
@@ -87,6 +89,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
                                        vehicle_width)
     v = state.vx if state.vx > 0.0 else 0.0
     v_sumo = next_target_speed(reading.v_desired, speed_in_last_step, state.vx, cf_accel, cf_decel, dt)
+    v_sumo, memory = _intention(v_sumo, memory, cfg, dt)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
     v_curve = path.speed(s_end) if isinstance(path, DrivePath) else path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
@@ -95,6 +98,21 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         v_curve = floor
     curve_limited = v_curve < v_sumo
     return Plan(path, memory, v_curve if curve_limited else v_sumo, curve_limited, v_curve)
+
+
+def _intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float) -> tuple[float, DriverMemory]:
+    """SUMO's intention without its noise. Krauss' dawdling only ever lowers the wish (by up to
+    sigma accel dt per step): the filtered intention never exceeds SUMO's wish (a drop, e.g.
+    braking for a leader, passes at once) and rises towards it by a first-order lag
+    (intent_time) while within intent_band below it; beyond the band it follows at the band's
+    edge. Below FILTER_MIN_SPEED (stopping, creeping) SUMO's wish is taken as it is."""
+    f = memory.v_intent
+    if not math.isfinite(f) or v_sumo < FILTER_MIN_SPEED:
+        f = v_sumo
+    else:
+        f += (v_sumo - f) * min(dt / cfg.intent_time, 1.0)
+        f = min(max(f, v_sumo - cfg.intent_band), v_sumo)
+    return f, memory._replace(v_intent=f)
 
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
