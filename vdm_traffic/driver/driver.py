@@ -43,8 +43,10 @@ class DriverConfig(BaseModel):
     curve_speed_low: float = Field(14.0, ge=0, description="speed up to which curve_lateral_accel holds, m/s")
     curve_speed_high: float = Field(33.3, gt=0, description="speed from which curve_lateral_accel_high holds, m/s")
     curve_decel: float = Field(2.5, gt=0, description="comfortable deceleration to slow down before a curve, m/s^2 (at most the vType's decel)")
-    intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed moving less than this around the filtered intention is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
-    intent_time: float = Field(1.0, gt=0, description="time constant of the intention filter inside the band, s")
+    intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed dipping less than this below its recent top is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
+    intent_decay: float = Field(1.0, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
+    accel_filter_time: float = Field(0.4, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")
+    accel_filter_band: float = Field(1.5, gt=0, description="demands within +-this are low-passed; beyond it they act at once, m/s^2")
     lane_change_time: float = Field(3.0, gt=0.5, le=10.0, description="duration of a lane change at speed, s")
     lane_change_min_length: float = Field(15.0, gt=0, description="shortest lane change, m (it progresses with distance)")
     lane_change_min_speed: float = Field(3.0, ge=0, description="no discretionary lane change below this speed, m/s")
@@ -88,6 +90,7 @@ class DriverMemory(NamedTuple):
     accel: float = 0.0  # m/s^2, the acceleration commanded last
     v_intent: float = math.nan  # m/s, SUMO's wanted speed with its dawdle jitter filtered out (planner)
     braking: bool = False  # the pedal in use is the brake (hysteresis between throttle and brake)
+    accel_ff: float = 0.0  # m/s^2, the low-passed feedforward acceleration
 
 
 def lane_change_offset(lc: LaneChange | None, s: float) -> float:
@@ -134,6 +137,11 @@ def drive(
     lat = lateral_command(offset, heading_error, kappa, state.vx, state.yaw_rate, memory.lat_integral, dt, mp,
                           cfg.lateral, k_us, mp.cog_to_front)
     accel = (v_target - state.vx) / (time_to_target if time_to_target > dt else dt)
+    # small demands are low-passed (SUMO's wish jitters with its leader's dawdling, and a one-step
+    # dead-beat demand against the actuators' lag rings); larger ones pass at once (safety)
+    band = cfg.accel_filter_band
+    if cfg.accel_filter_time > 0.0 and -band < accel < band and -band < memory.accel_ff < band:
+        accel = memory.accel_ff + (accel - memory.accel_ff) * min(dt / cfg.accel_filter_time, 1.0)
     lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
                                cfg.longitudinal, memory.accel, memory.braking)
     wanted = lon.throttle, lon.brake, lat.steer
@@ -147,7 +155,7 @@ def drive(
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
                               memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since,
-                              lon.accel, memory.v_intent, lon.braking)
+                              lon.accel, memory.v_intent, lon.braking, accel)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
 
 

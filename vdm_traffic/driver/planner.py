@@ -89,7 +89,10 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
                                        vehicle_width)
     v = state.vx if state.vx > 0.0 else 0.0
     v_sumo = next_target_speed(reading.v_desired, speed_in_last_step, state.vx, cf_accel, cf_decel, dt)
-    v_sumo, memory = _intention(v_sumo, memory, cfg, dt)
+    band = 1e-3  # as in next_target_speed: SUMO at its acceleration or deceleration bound gives a rate
+    at_bound = not (speed_in_last_step - cf_decel * dt + band < reading.v_desired
+                    < speed_in_last_step + cf_accel * dt - band)
+    v_sumo, memory = _intention(v_sumo, memory, cfg, dt, at_bound)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
     v_curve = path.speed(s_end) if isinstance(path, DrivePath) else path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
@@ -100,18 +103,20 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     return Plan(path, memory, v_curve if curve_limited else v_sumo, curve_limited, v_curve)
 
 
-def _intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float) -> tuple[float, DriverMemory]:
-    """SUMO's intention without its noise. Krauss' dawdling only ever lowers the wish (by up to
-    sigma accel dt per step): the filtered intention never exceeds SUMO's wish (a drop, e.g.
-    braking for a leader, passes at once) and rises towards it by a first-order lag
-    (intent_time) while within intent_band below it; beyond the band it follows at the band's
-    edge. Below FILTER_MIN_SPEED (stopping, creeping) SUMO's wish is taken as it is."""
+def _intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float,
+               at_bound: bool = False) -> tuple[float, DriverMemory]:
+    """SUMO's intention without its noise. Krauss' dawdling only ever lowers the wish, by a
+    random amount up to sigma accel dt in each step: the intention holds the recent top of the
+    wish (it rises with SUMO's wish at once and sinks at no more than intent_decay) but stays
+    within intent_band above it, so a real drop (braking for a leader, a light) passes with at
+    most the band's lag. Below FILTER_MIN_SPEED (stopping, creeping) and where SUMO accelerates
+    or brakes at its bound (its wish is then a rate from the present speed) SUMO's wish is
+    taken as it is."""
     f = memory.v_intent
-    if not math.isfinite(f) or v_sumo < FILTER_MIN_SPEED:
+    if not math.isfinite(f) or v_sumo < FILTER_MIN_SPEED or at_bound:
         f = v_sumo
     else:
-        f += (v_sumo - f) * min(dt / cfg.intent_time, 1.0)
-        f = min(max(f, v_sumo - cfg.intent_band), v_sumo)
+        f = min(max(v_sumo, f - cfg.intent_decay * dt), v_sumo + cfg.intent_band)
     return f, memory._replace(v_intent=f)
 
 
