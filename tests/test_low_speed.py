@@ -101,8 +101,12 @@ def test_kinematic_model_same_interface(sedan_mp):
 
 def test_longitudinal_jerk_limit_bounds_the_commanded_acceleration(sedan_mp):
     from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command
-    gains = LongitudinalGains(kp=0.0, ki=0.0, max_jerk=10.0)
+    gains = LongitudinalGains(kp=0.0, ki=0.0, max_jerk=10.0, hard_brake=9.0)
     cmd = longitudinal_command(20.0, 19.0, -8.0, 3, 0.0, 0.1, sedan_mp, Road(), gains, accel_before=0.0)
     assert cmd.accel == pytest.approx(-1.0) and cmd.brake > 0.0
+    # braking harder than hard_brake (3 m/s^2 by default) is asked for: the limit is tripled
+    hard = longitudinal_command(20.0, 19.0, -8.0, 3, 0.0, 0.1, sedan_mp, Road(), LongitudinalGains(kp=0.0, ki=0.0, max_jerk=10.0),
+                                accel_before=0.0)
+    assert hard.accel == pytest.approx(-3.0)
     free = longitudinal_command(20.0, 19.0, -8.0, 3, 0.0, 0.1, sedan_mp, Road(), LongitudinalGains(kp=0.0, ki=0.0))
     assert free.accel == pytest.approx(-8.0) and free.brake > cmd.brake

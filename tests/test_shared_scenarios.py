@@ -32,7 +32,7 @@ def test_real_scenario_ego_completes_its_route(tmp_path, name):
     summary = run_scenario(toml, tmp_path / "out")
     m = summary["egos"][ego]
     assert m["end_reason"] == "arrived", m
-    assert m["lateral_offset_rms_m"] <= 0.15 and m["lateral_offset_max_m"] <= 0.5, m
+    assert m["lateral_offset_rms_m"] <= 0.25 and m["lateral_offset_max_m"] <= 0.8, m  # corners cut in the lane
     assert m["speed_error_rms_mps"] <= 0.5
     assert m["collisions"] == 0 and m["teleports"] == 0
     assert m["travel_time_s"] == pytest.approx(plain_travel, rel=0.25)

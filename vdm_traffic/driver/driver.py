@@ -47,8 +47,11 @@ class DriverConfig(BaseModel):
     intent_decay: float = Field(1.0, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
     accel_filter_time: float = Field(0.4, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")
     accel_filter_band: float = Field(1.5, gt=0, description="demands within +-this are low-passed; beyond it they act at once, m/s^2")
+    lane_change_lateral_accel: float = Field(1.5, gt=0, description="peak lateral acceleration of a lane change's offset profile, m/s^2 (sets its length with lane_change_time and lane_change_min_length)")
+    lane_change_max_decel: float = Field(2.0, gt=0, description="no discretionary lane change while braking harder than this, m/s^2 (nor while curve-limited)")
+    lane_change_reversal_time: float = Field(30.0, ge=0, description="a discretionary change back to the lane left less than this ago is refused, s")
     lane_change_time: float = Field(3.0, gt=0.5, le=10.0, description="duration of a lane change at speed, s")
-    lane_change_min_length: float = Field(15.0, gt=0, description="shortest lane change, m (it progresses with distance)")
+    lane_change_min_length: float = Field(8.0, gt=0, description="shortest lane change, m (it progresses with distance; at speed lane_change_time and lane_change_lateral_accel set it)")
     lane_change_min_speed: float = Field(3.0, ge=0, description="no discretionary lane change below this speed, m/s")
     lane_change_cooldown: float = Field(3.0, ge=0, description="minimum time between lane changes, s")
     lane_change_confirm: float = Field(0.5, ge=0, description="a non-urgent lane-change wish must last this long, s")
@@ -91,6 +94,9 @@ class DriverMemory(NamedTuple):
     v_intent: float = math.nan  # m/s, SUMO's wanted speed with its dawdle jitter filtered out (planner)
     braking: bool = False  # the pedal in use is the brake (hysteresis between throttle and brake)
     accel_ff: float = 0.0  # m/s^2, the low-passed feedforward acceleration
+    lc_from: str = ""  # lane the last lane change left
+    lc_started: float = -math.inf  # s, when it began
+    curve_limited: bool = False  # the last plan slowed below SUMO's wish for a curve
 
 
 def lane_change_offset(lc: LaneChange | None, s: float) -> float:
@@ -155,7 +161,8 @@ def drive(
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
                               memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since,
-                              lon.accel, memory.v_intent, lon.braking, accel)
+                              lon.accel, memory.v_intent, lon.braking, accel, memory.lc_from, memory.lc_started,
+                              memory.curve_limited)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
 
 

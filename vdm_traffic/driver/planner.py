@@ -25,7 +25,10 @@ PATH_AHEAD_MIN = 120.0  # m
 PATH_BEHIND = 30.0  # m of the current lane behind the ego kept in the smoothed path
 LOOKAHEAD_TIME = 2.0  # s: the look-ahead is the braking distance at curve_decel plus this much driving
 LOOKAHEAD_EXTRA = 50.0  # m on top
+KERNEL_TIME, KERNEL_MIN = 4.0, 30.0  # s, m: corners are spread over at most this much driving (no more cutting than needed)
 BLEND_TIME, BLEND_MIN = 3.0, 40.0  # s, m: a rebuilt path returns from the ego's offset over this
+PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
+CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
 DEFAULT_LANE_WIDTH = 3.2  # m, when the network does not say
 DEFAULT_VEHICLE_WIDTH = 1.8  # m
@@ -95,11 +98,16 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     v_sumo, memory = _intention(v_sumo, memory, cfg, dt, at_bound)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
-    v_curve = path.speed(s_end) if isinstance(path, DrivePath) else path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
-    floor = state.vx - cf_decel * dt
+    if isinstance(path, DrivePath):  # the body from the CoG to the front bumper is in what it allows
+        v_curve = min(path.speed(s_end + PROFILE_LEAD * v), path.speed(s_end), path.speed(s_end - mp.cog_to_front))
+    else:
+        v_curve = path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
+    floor = state.vx - min(cf_decel, CURVE_BRAKE_MAX * decel) * dt  # a late-seen curve: firm, not harsh
     if v_curve < floor:
         v_curve = floor
     curve_limited = v_curve < v_sumo
+    if curve_limited != memory.curve_limited:
+        memory = memory._replace(curve_limited=curve_limited)
     return Plan(path, memory, v_curve if curve_limited else v_sumo, curve_limited, v_curve)
 
 
@@ -144,14 +152,16 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
                 and 0 <= target < net.edge_lane_count(r.edge)):
             best = net.best_lanes(ego_id)
             target_lane = f"{r.edge}_{target}"
-            if r.wish_strategic or keeps_route(best, r.lane, target_lane, ahead):
+            if r.wish_strategic or (keeps_route(best, r.lane, target_lane, ahead)
+                                    and discretionary_ok(memory, cfg, target_lane, t, path, v)):
                 raw = path_from(net, ego_id, route, target_lane, r.route_index, ahead + r.lane_pos,
                                 best.get(target_lane))
                 path = reference_path(net, raw, front, None, cfg, decel, width, v)
                 proj = path.project(*front, path.node_hint(r.lane_pos))
-                length = max(cfg.lane_change_min_length, state.vx * cfg.lane_change_time)
+                length = lane_change_length(abs(proj.offset), v, cfg)
                 memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
-                                         hint=proj.segment, s=proj.s, lat_integral=0.0)
+                                         hint=proj.segment, s=proj.s, lat_integral=0.0, lc_from=r.lane,
+                                         lc_started=t)
                 fresh = True
         elif path is None or (on_normal_lane and net.lane_edge(r.lane) not in path.edges):
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
@@ -191,11 +201,18 @@ def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], 
         lane_e = corridor[max(bisect_right(raw.lane_starts, s_car) - 1, 0)]
         offset = min(max(proj.offset, -lane_e), lane_e)
     blend = max(BLEND_MIN, BLEND_TIME * v)
-    path = drive_path(raw, corridor, s_car - PATH_BEHIND, s_car, float(offset or 0.0), blend)
+    longest = max(KERNEL_MIN, KERNEL_TIME * max(v, v_limit(net, raw)))
+    path = drive_path(raw, corridor, s_car - PATH_BEHIND, s_car, float(offset or 0.0), blend, longest)
     v_allowed = curve_speed(path.kappa, cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low,
                             cfg.curve_speed_high)
     path.profile = braking_profile(v_allowed, path.node_spacing, decel).tolist()
     return path
+
+
+def v_limit(net: PlanNetwork, raw: LanePath) -> float:
+    """The highest lane speed limit on the path (0 when the network does not say)."""
+    get = getattr(net, "lane_max_speed", None)
+    return max((get(lane) for lane in raw.lanes), default=0.0) if get is not None else 0.0
 
 
 def lane_width(net: PlanNetwork, lane: str) -> float:
@@ -204,6 +221,31 @@ def lane_width(net: PlanNetwork, lane: str) -> float:
         return DEFAULT_LANE_WIDTH
     w = get(lane)
     return w if w > 0.0 else DEFAULT_LANE_WIDTH
+
+
+def lane_change_length(offset: float, v: float, cfg: DriverConfig) -> float:
+    """Length [m] of a lane change over `offset` m at v m/s: at least lane_change_min_length and
+    lane_change_time of driving, and long enough that the quintic offset profile's peak lateral
+    acceleration 10/sqrt(3) offset v^2/L^2 stays within lane_change_lateral_accel."""
+    comfort = v * math.sqrt(5.7735 * offset / cfg.lane_change_lateral_accel)
+    return max(cfg.lane_change_min_length, v * cfg.lane_change_time, comfort)
+
+
+def discretionary_ok(memory: DriverMemory, cfg: DriverConfig, target_lane: str, t: float,
+                     path: LanePath | None, v: float) -> bool:
+    """A lane change for speed, keep-right or cooperation waits while the driver slows for a curve
+    (now, or within the change's length ahead), brakes harder than lane_change_max_decel, or
+    would go back to the lane it left less than lane_change_reversal_time ago."""
+    if memory.curve_limited or memory.accel < -cfg.lane_change_max_decel:
+        return False
+    if target_lane == memory.lc_from and t - memory.lc_started < cfg.lane_change_reversal_time:
+        return False
+    if isinstance(path, DrivePath):
+        reach = lane_change_length(3.2, v, cfg)
+        for k in range(1, 5):
+            if path.speed(memory.s + reach * k / 4) < v:
+                return False
+    return True
 
 
 def keeps_route(best: dict, lane: str, target: str, ahead: float) -> bool:

@@ -82,17 +82,19 @@ class _Levels:
 
 
 def smooth_offsets(cx: np.ndarray, cy: np.ndarray, e: np.ndarray, h: float = STEP, i_car: int = 0,
-                   d_car: float = 0.0, blend: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
+                   d_car: float = 0.0, blend: float = 60.0, longest: float = KERNELS[0]) -> tuple[np.ndarray, np.ndarray]:
     """Offsets d (m, + = left) of the centreline nodes (cx, cy) (spacing h) and the smoothed segment
     headings: each node's heading is the centreline heading averaged over the longest kernel of
-    KERNELS whose line stays within |d| <= e (from node i_car on, where the line starts from d_car)."""
+    KERNELS (none longer than `longest`) whose line stays within |d| <= e (from node i_car on, where
+    the line starts from d_car)."""
     n = len(cx)
     psi = np.unwrap(np.arctan2(np.diff(cy), np.diff(cx)))  # per segment
     if n < 3:
         return np.full(n, d_car), psi
     levels = _Levels(psi, h)
     last = len(KERNELS) - 1
-    level = np.zeros(n - 1, int)
+    first = next((j for j, k in enumerate(KERNELS) if k <= longest), last)
+    level = np.full(n - 1, first, int)
     i_car = min(max(i_car, 0), n - 2)
     bound = np.maximum(np.asarray(e, float) - MARGIN, 0.0)
     step = math.log(KERNELS[0] / KERNELS[1])
@@ -191,7 +193,7 @@ def resample(path: LanePath, s_from: float, h: float = STEP) -> tuple[np.ndarray
 
 
 def drive_path(raw: LanePath, corridor: Sequence[float], s_from: float = 0.0, s_car: float | None = None,
-               d_car: float = 0.0, blend: float = 60.0, h: float = STEP) -> DrivePath:
+               d_car: float = 0.0, blend: float = 60.0, longest: float = KERNELS[0], h: float = STEP) -> DrivePath:
     """The smoothed reference path over `raw` (a centreline LanePath) from s_from on.
 
     corridor: half-width e (m) per lane of raw.lanes; the line passes the ego's arc length s_car
@@ -203,7 +205,7 @@ def drive_path(raw: LanePath, corridor: Sequence[float], s_from: float = 0.0, s_
     lane_idx = np.clip(np.searchsorted(starts, s_nodes, side="right") - 1, 0, len(starts) - 1)
     e = np.maximum(np.asarray(corridor, float)[lane_idx], 0.0)
     i_car = int(round(((s_from if s_car is None else s_car) - s_from) / h))
-    d, head = smooth_offsets(cx, cy, e, h, i_car, d_car, blend)
+    d, head = smooth_offsets(cx, cy, e, h, i_car, d_car, blend, longest)
     node_head = np.concatenate([head[:1], 0.5 * (head[1:] + head[:-1]), head[-1:]])
     x, y = cx - d * np.sin(node_head), cy + d * np.cos(node_head)
     path = DrivePath(raw.lanes, raw.lane_starts, s_from, h, x, y, d)

@@ -133,6 +133,7 @@ class Sumo:
         self._lane_count: dict[str, int] = {}
         self._lengths: dict[str, float] = {}
         self._widths: dict[str, float] = {}
+        self._max_speeds: dict[str, float] = {}
         self._seen_collisions: set[tuple[str, str]] = set()
         self._open = True
 
@@ -295,6 +296,12 @@ class Sumo:
         if width is None:
             width = self._widths[lane] = float(self._lane.getWidth(lane))
         return width
+
+    def lane_max_speed(self, lane: str) -> float:
+        speed = self._max_speeds.get(lane)
+        if speed is None:
+            speed = self._max_speeds[lane] = float(self._lane.getMaxSpeed(lane))
+        return speed
 
     def lane_links(self, lane: str) -> tuple[tuple[str, str], ...]:
         """(next lane, internal via lane or '') for each link leaving `lane`."""

@@ -1,0 +1,74 @@
+"""The dynamic ego on drawn geometry (tests/geometry_nets.py): corners of the drawing are not
+curves of the road, the curve of the road is driven at its speed, the body stays in its lane."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import geometry_nets as g
+from cosim_helpers import run_scenario, trajectory
+
+pytestmark = pytest.mark.sumo
+HALF_FREE = (g.LANE_WIDTH - 1.85) / 2  # m the front-bumper centre may deviate with the body inside the lane
+
+
+def _drive(folder, toml):
+    summary = run_scenario(toml, folder / "out")
+    ego = summary["egos"]["ego"]
+    assert ego["end_reason"] == "arrived", ego
+    assert ego["collisions"] == 0 and ego["teleports"] == 0
+    return ego, trajectory(folder / "out", "ego")
+
+
+def _comfort(c, ay_p99=4.0):
+    assert np.percentile(np.abs(c["ay"]), 99) <= ay_p99
+    # nothing but the driver's own braking for curves on an empty road (curve_decel 2.5, at most 1.4 x that
+    # where a rebuilt path tightens; the jerk limit's lag at the onset adds a few tenths)
+    assert np.min(c["ax"]) >= -4.0
+    assert np.all(np.abs(c["lateral_offset"][~c["in_junction"].astype(bool)]) <= HALF_FREE + 0.05)
+
+
+@pytest.mark.parametrize("degrees, v_min", [(3.0, 33.0), (5.0, 33.0), (11.0, 20.0), (17.0, 13.9)])
+def test_polyline_kink_is_cut_within_the_lane(tmp_path, degrees, v_min):
+    ego, c = _drive(tmp_path, g.kink(tmp_path, degrees))
+    assert np.min(c["vx"][c["t"] > 5.0]) >= v_min  # (departure at 33.33 m/s)
+    _comfort(c)
+
+
+def test_one_curve_drawn_coarse_or_fine_is_driven_alike(tmp_path):
+    radius = 150.0
+    res = {}
+    for spacing in (2.0, 25.0):
+        folder = tmp_path / f"s{spacing:g}"
+        ego, c = _drive(folder, g.curve(folder, spacing, radius))
+        # the arc's middle half (x, y from the circle's centre at (0, R))
+        ang = np.arctan2(c["x"], radius - c["y"])
+        on_arc = (ang > math.radians(22.5)) & (ang < math.radians(67.5)) & (np.hypot(c["x"], c["y"] - radius) < radius + 5)
+        assert on_arc.sum() > 20
+        kappa = c["yaw_rate"][on_arc] / c["vx"][on_arc]
+        steer = c["steer"][on_arc]
+        res[spacing] = (float(np.mean(c["vx"][on_arc])), float(np.mean(kappa)), float(np.std(steer) / np.mean(steer)))
+        _comfort(c)
+    (v2, k2, s2), (v25, k25, s25) = res[2.0], res[25.0]
+    assert v25 == pytest.approx(v2, rel=0.05)
+    for k in (k2, k25):
+        assert k == pytest.approx(1.0 / radius, rel=0.15)
+    assert s2 <= 0.15 and s25 <= 0.15
+
+
+def test_s_curve_and_hairpin(tmp_path):
+    for name, make, ay_p99 in (("s", g.s_curve, 4.0), ("hairpin", g.hairpin, 4.3)):
+        folder = tmp_path / name
+        ego, c = _drive(folder, make(folder))
+        _comfort(c, ay_p99)  # the hairpin (R 15 m): realised a_y a little above the planned 4 m/s^2
+        assert ego["lateral_offset_max_m"] <= 0.8
+
+
+def test_city_right_turn(tmp_path):
+    ego, c = _drive(tmp_path, g.city_right_turn(tmp_path))
+    assert np.percentile(np.abs(c["ay"]), 99) <= 4.0
+    assert np.min(c["ax"]) >= -4.5
+    assert ego["lateral_offset_max_m"] <= 0.8
