@@ -44,9 +44,9 @@ def test_one_curve_drawn_coarse_or_fine_is_driven_alike(tmp_path):
     for spacing in (2.0, 25.0):
         folder = tmp_path / f"s{spacing:g}"
         ego, c = _drive(folder, g.curve(folder, spacing, radius))
-        # the arc's middle half (x, y from the circle's centre at (0, R))
-        ang = np.arctan2(c["x"], radius - c["y"])
-        on_arc = (ang > math.radians(22.5)) & (ang < math.radians(67.5)) & (np.hypot(c["x"], c["y"] - radius) < radius + 5)
+        # the arc's middle half (it starts 300 m along the edge; netconvert moves the network's origin)
+        arc = radius * math.pi / 2
+        on_arc = (c["lane_pos"] > 300.0 + 0.25 * arc) & (c["lane_pos"] < 300.0 + 0.75 * arc)
         assert on_arc.sum() > 20
         kappa = c["yaw_rate"][on_arc] / c["vx"][on_arc]
         steer = c["steer"][on_arc]

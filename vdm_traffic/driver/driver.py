@@ -44,7 +44,7 @@ class DriverConfig(BaseModel):
     curve_speed_high: float = Field(33.3, gt=0, description="speed from which curve_lateral_accel_high holds, m/s")
     curve_decel: float = Field(2.5, gt=0, description="comfortable deceleration to slow down before a curve, m/s^2 (at most the vType's decel)")
     intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed dipping less than this below its recent top is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
-    intent_decay: float = Field(1.0, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
+    intent_decay: float = Field(0.5, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
     accel_filter_time: float = Field(0.4, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")
     accel_filter_band: float = Field(1.5, gt=0, description="demands within +-this are low-passed; beyond it they act at once, m/s^2")
     lane_change_lateral_accel: float = Field(1.5, gt=0, description="peak lateral acceleration of a lane change's offset profile, m/s^2 (sets its length with lane_change_time and lane_change_min_length)")

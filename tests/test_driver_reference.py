@@ -1,0 +1,116 @@
+"""Unit tests (no SUMO) of the drivable reference path, the speed profile, the intention filter and
+the driving-quality measures."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory
+from vdm_traffic.driver.path import LanePath
+from vdm_traffic.driver.planner import _intention, lane_change_length, lookahead
+from vdm_traffic.driver.reference import drive_path
+from vdm_traffic.driver.speed_profile import braking_profile, comfortable_lateral_accel, curve_speed
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import driving_quality as dq  # noqa: E402
+
+E = (3.2 - 1.85) / 2  # corridor half-width of a 3.2 m lane for a 1.85 m car
+
+
+def _arc(radius, arc, spacing, lead=150.0):
+    n = max(int(math.ceil(arc / spacing)), 1)
+    pts = [(-lead, 0.0), (0.0, 0.0)]
+    pts += [(radius * math.sin(a / radius), radius - radius * math.cos(a / radius))
+            for a in (arc * k / n for k in range(1, n + 1))]
+    end = arc / radius
+    x, y = pts[-1]
+    return pts + [(x + lead * math.cos(end), y + lead * math.sin(end))]
+
+
+def test_a_curve_has_the_road_curvature_at_any_vertex_spacing():
+    radius, arc = 200.0, 250.0
+    means = []
+    for spacing in (1.0, 2.0, 10.0, 25.0):
+        # corners spread over at most 4 s of driving at 20 m/s (as the planner asks)
+        p = drive_path(LanePath(["l"], _arc(radius, arc, spacing), [0.0]), [E], longest=80.0)
+        s = np.asarray(p.s)
+        middle = (s > 150.0 + 0.3 * arc) & (s < 150.0 + 0.7 * arc)
+        means.append(float(np.mean(p.kappa[middle])))
+        assert np.max(np.abs(p.kappa[middle] * radius - 1.0)) <= 0.45  # seams between kernel lengths ripple
+        assert np.max(np.abs(p.offsets)) <= E
+    assert np.all(np.abs(np.array(means) * radius - 1.0) <= 0.10)
+
+
+@pytest.mark.parametrize("degrees, r_min", [(3.0, 1200.0), (5.0, 555.0), (11.0, 120.0), (17.0, 49.0)])
+def test_a_polyline_kink_is_cut_inside_the_corridor(degrees, r_min):
+    t = math.radians(degrees)
+    p = drive_path(LanePath(["l"], [(-300.0, 0.0), (0.0, 0.0), (300 * math.cos(t), 300 * math.sin(t))], [0.0]), [E])
+    assert 1.0 / np.max(np.abs(p.kappa)) >= r_min
+    assert np.max(np.abs(p.offsets)) <= E
+    # the path turns by the kink's angle, smoothly (curvature ramps: no step above 25 % of its peak per metre)
+    assert p.heading(p.length) - p.heading(0.0) == pytest.approx(t, abs=1e-3)
+    assert np.max(np.abs(np.diff(p.kappa))) <= 0.25 * np.max(np.abs(p.kappa)) + 1e-9
+
+
+def test_a_straight_lane_is_its_centreline_and_the_ego_offset_is_kept_then_left():
+    p = drive_path(LanePath(["l"], [(0.0, 0.0), (500.0, 0.0)], [0.0]), [E], 0.0, 50.0, 0.4, 60.0)
+    assert p.offset_at(50.0) == pytest.approx(0.4, abs=1e-6)
+    assert abs(p.offset_at(200.0)) < 1e-9
+    assert p.project(100.0, 0.0).s == pytest.approx(100.0, abs=1e-3)
+
+
+def test_comfortable_lateral_acceleration_and_curve_speed():
+    cfg = DriverConfig()
+    args = (cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low, cfg.curve_speed_high)
+    assert comfortable_lateral_accel(5.0, *args) == pytest.approx(4.0)
+    assert comfortable_lateral_accel(40.0, *args) == pytest.approx(2.0)
+    for kappa in (1 / 8.0, 1 / 60.0, 1 / 150.0, 1 / 600.0, 1 / 3000.0):
+        v = float(curve_speed(np.array([kappa]), *args)[0])
+        assert v * v * kappa == pytest.approx(float(comfortable_lateral_accel(v, *args)), rel=1e-6)
+
+
+def test_braking_profile_reaches_each_limit_at_the_given_deceleration():
+    v = np.full(301, 30.0)
+    v[200] = 10.0
+    prof = braking_profile(v, 1.0, 2.5)
+    assert prof[200] == pytest.approx(10.0)
+    assert prof[100] == pytest.approx(math.sqrt(100.0 + 2 * 2.5 * 100.0))
+    assert prof[0] == pytest.approx(30.0) and prof[250] == pytest.approx(30.0)
+
+
+def test_look_ahead_covers_braking_distance_and_two_seconds():
+    assert lookahead(33.33, 2.5) >= 33.33 ** 2 / 5.0 + 2 * 33.33
+
+
+def test_intention_ignores_dawdle_dips_but_passes_real_drops():
+    cfg, mem = DriverConfig(), DriverMemory()
+    f, mem = _intention(20.0, mem, cfg, 0.1)
+    for dip in (19.9, 20.0, 19.88, 20.0, 19.95):  # Krauss dawdling: one-step dips
+        f, mem = _intention(dip, mem, cfg, 0.1)
+        assert f >= 20.0 - cfg.intent_decay * 0.1 - 1e-9
+    f, mem = _intention(18.0, mem, cfg, 0.1)  # braking for a leader
+    assert f == pytest.approx(18.0 + cfg.intent_band)
+    f, mem = _intention(18.0, mem, cfg, 0.1, at_bound=True)
+    assert f == 18.0
+
+
+def test_lane_change_length_keeps_its_lateral_acceleration():
+    cfg = DriverConfig()
+    for v in (3.0, 10.0, 20.0, 33.0):
+        length = lane_change_length(3.2, v, cfg)
+        assert 5.7735 * 3.2 * v * v / length ** 2 <= cfg.lane_change_lateral_accel + 1e-9
+        assert length >= cfg.lane_change_min_length
+
+
+def test_quality_measures():
+    throttle = np.array([0.3, 0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.1])
+    brake = np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.2, 0.0])
+    assert dq.pedal_switches(throttle, brake) == 4  # coasting between does not reset a switch
+    lanes = np.array(["e_0", "e_0", "e_1", "e_1", "e_0", "f_0", "f_1"])
+    cols = {"lane": lanes, "edge": np.array(["e", "e", "e", "e", "e", "f", "f"]), "t": np.arange(7.0)}
+    assert dq.lane_changes(cols) == (3, 1)
