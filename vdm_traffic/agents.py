@@ -110,12 +110,14 @@ class _Agent:
         self.grade = self.road_conditions.filtered(self.grade, self.reading.slope)
         return None
 
-    def _row(self, sumo: Sumo, t: float, motion: MotionValues, lane_change: bool, curve_limited: bool) -> TrajectoryRow:
+    def _row(self, sumo: Sumo, t: float, motion: MotionValues, lane_change: bool, curve_limited: bool,
+             path_curvature: float = math.nan, v_curve: float = math.nan) -> TrajectoryRow:
         r = self.reading
         context = SumoContext(z=r.z, edge=r.edge, lane=r.lane, lane_pos=r.lane_pos, lateral_offset=r.lateral_offset,
                               v_desired=r.v_desired, leader=r.leader, gap=r.gap, leader_speed=r.leader_speed,
                               slope=r.slope, grade=self.grade, in_junction=sumo.in_junction(r.lane),
-                              lane_change=lane_change, curve_limited=curve_limited)
+                              lane_change=lane_change, curve_limited=curve_limited, path_curvature=path_curvature,
+                              v_curve=v_curve)
         return TrajectoryRow(t, self.id, *motion, *context)
 
     def after_step(self, sumo: Sumo) -> None:
@@ -138,7 +140,7 @@ class DynamicEgo(_Agent):
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
         self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
-        self.curve_limited, self.v_target = False, 0.0
+        self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
         self.handover: Handover | None = None
         self.command: Command | None = None  # None: SUMO decides lanes and speed
@@ -175,8 +177,9 @@ class DynamicEgo(_Agent):
         seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
                                                 wish_strategic=False)
         p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
-                 self.cf_accel, self.cf_decel, self.speed_in_last_step)
+                 self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width)
         self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
+        self.v_curve = p.v_curve if math.isfinite(p.v_curve) else math.nan
         if cmd is not None:
             self.v_target = min(self.v_target, cmd.max_speed)
             if cmd.lane_change and p.memory.lane_change is not None:
@@ -185,7 +188,9 @@ class DynamicEgo(_Agent):
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
         motion = motion_values(self.state, self.forces, self.controls, self.mp.max_steer)
-        return self._row(sumo, t, motion, self.memory.lane_change is not None, self.curve_limited)
+        kappa = self.path.curvature(self.memory.s - self.mp.cog_to_front) if self.path is not None else math.nan
+        return self._row(sumo, t, motion, self.memory.lane_change is not None, self.curve_limited, kappa,
+                         self.v_curve)
 
     def decide(self, t: float, j: int) -> None:
         """The controls for control period j of the step starting at t (the driver's, or set_controls')."""

@@ -62,6 +62,8 @@ CONTEXT: tuple[Column, ...] = (  # what SUMO says about the ego and its surround
     Column("in_junction", B, "", "on a junction-internal lane or a normal lane shorter than 10 m"),
     Column("lane_change", B, "", "the driver is changing lanes"),
     Column("curve_limited", B, "", "the driver drives slower than SUMO wants, for a curve ahead"),
+    Column("path_curvature", F, "1/m", "curvature of the driver's reference path at the CoG, + left (nan: none)"),
+    Column("v_curve", F, "m/s", "the speed the reference path's curves allow at the end of the coming step (nan: none)"),
 )
 TRAJECTORY: tuple[Column, ...] = (_TIME, Column("ego", S, "", "ego vehicle id"), *MOTION, *CONTEXT)
 MANEUVER: tuple[Column, ...] = (_TIME, *MOTION)

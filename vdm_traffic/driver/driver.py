@@ -22,7 +22,7 @@ from vdm_traffic.vehicle.backend import rate_limit
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
-COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3}  # the co-simulation's speed gains (manoeuvres use the class's)
+COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3, "max_jerk": 10.0, "coast_band": 0.3}  # the co-simulation's speed gains (manoeuvres use the class's)
 
 
 class DriverConfig(BaseModel):
@@ -38,10 +38,20 @@ class DriverConfig(BaseModel):
     throttle_rate: float = Field(5.0, gt=0, description="max |d throttle/dt|, 1/s")
     brake_rate: float = Field(8.0, gt=0, description="max |d brake/dt|, 1/s")
     preview_time: float = Field(0.25, ge=0, le=2.0, description="curvature feedforward preview, s")
-    curve_lateral_accel: float = Field(3.0, gt=0, description="the driver slows for curves so that v^2 |kappa| stays below this, m/s^2 (SUMO's speed wish knows no lane geometry)")
-    curve_decel: float = Field(3.0, gt=0, description="deceleration used to slow down before a curve, m/s^2")
+    curve_lateral_accel: float = Field(4.0, gt=0, description="lateral acceleration the driver accepts in curves up to curve_speed_low, m/s^2 (falls linearly to curve_lateral_accel_high; SUMO's speed wish knows no lane geometry)")
+    curve_lateral_accel_high: float = Field(2.0, gt=0, description="lateral acceleration accepted from curve_speed_high on, m/s^2")
+    curve_speed_low: float = Field(14.0, ge=0, description="speed up to which curve_lateral_accel holds, m/s")
+    curve_speed_high: float = Field(33.3, gt=0, description="speed from which curve_lateral_accel_high holds, m/s")
+    curve_decel: float = Field(2.5, gt=0, description="comfortable deceleration to slow down before a curve, m/s^2 (at most the vType's decel)")
+    intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed dipping less than this below its recent top is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
+    intent_decay: float = Field(0.5, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
+    accel_filter_time: float = Field(0.4, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")
+    accel_filter_band: float = Field(1.5, gt=0, description="demands within +-this are low-passed; beyond it they act at once, m/s^2")
+    lane_change_lateral_accel: float = Field(1.5, gt=0, description="peak lateral acceleration of a lane change's offset profile, m/s^2 (sets its length with lane_change_time and lane_change_min_length)")
+    lane_change_max_decel: float = Field(2.0, gt=0, description="no discretionary lane change while braking harder than this, m/s^2 (nor while curve-limited)")
+    lane_change_reversal_time: float = Field(30.0, ge=0, description="a discretionary change back to the lane left less than this ago is refused, s")
     lane_change_time: float = Field(3.0, gt=0.5, le=10.0, description="duration of a lane change at speed, s")
-    lane_change_min_length: float = Field(15.0, gt=0, description="shortest lane change, m (it progresses with distance)")
+    lane_change_min_length: float = Field(8.0, gt=0, description="shortest lane change, m (it progresses with distance; at speed lane_change_time and lane_change_lateral_accel set it)")
     lane_change_min_speed: float = Field(3.0, ge=0, description="no discretionary lane change below this speed, m/s")
     lane_change_cooldown: float = Field(3.0, ge=0, description="minimum time between lane changes, s")
     lane_change_confirm: float = Field(0.5, ge=0, description="a non-urgent lane-change wish must last this long, s")
@@ -81,6 +91,12 @@ class DriverMemory(NamedTuple):
     wish: int = 0  # SUMO's lane-change wish: +1 left, -1 right, 0 none
     wish_since: float = math.inf  # s, since when that wish holds
     accel: float = 0.0  # m/s^2, the acceleration commanded last
+    v_intent: float = math.nan  # m/s, SUMO's wanted speed with its dawdle jitter filtered out (planner)
+    braking: bool = False  # the pedal in use is the brake (hysteresis between throttle and brake)
+    accel_ff: float = 0.0  # m/s^2, the low-passed feedforward acceleration
+    lc_from: str = ""  # lane the last lane change left
+    lc_started: float = -math.inf  # s, when it began
+    curve_limited: bool = False  # the last plan slowed below SUMO's wish for a curve
 
 
 def lane_change_offset(lc: LaneChange | None, s: float) -> float:
@@ -122,8 +138,13 @@ def drive(
     lat = lateral_command(offset, heading_error, kappa, state.vx, state.yaw_rate, memory.lat_integral, dt, mp,
                           cfg.lateral, k_us, mp.cog_to_front)
     accel = (v_target - state.vx) / (time_to_target if time_to_target > dt else dt)
+    # small demands are low-passed (SUMO's wish jitters with its leader's dawdling, and a one-step
+    # dead-beat demand against the actuators' lag rings); larger ones pass at once (safety)
+    band = cfg.accel_filter_band
+    if cfg.accel_filter_time > 0.0 and -band < accel < band and -band < memory.accel_ff < band:
+        accel = memory.accel_ff + (accel - memory.accel_ff) * min(dt / cfg.accel_filter_time, 1.0)
     lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
-                               cfg.longitudinal, memory.accel)
+                               cfg.longitudinal, memory.accel, memory.braking)
     wanted = lon.throttle, lon.brake, lat.steer
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(Controls(*wanted))
@@ -135,7 +156,8 @@ def drive(
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
                               memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since,
-                              lon.accel)
+                              lon.accel, memory.v_intent, lon.braking, accel, memory.lc_from, memory.lc_started,
+                              memory.curve_limited)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
 
 
