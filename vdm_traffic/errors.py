@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +24,67 @@ def one_line(err: BaseException) -> str:
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
-def check_out_dir(out_dir: Path) -> None:
-    """An output directory argument may be new or a directory, not a file."""
+# what marks an output directory of each kind (the first file a command writes there)
+OUT_MARKERS = {"run": ("summary.json", "trajectory.parquet"), "compare": ("compare.json",),
+               "batch": ("plan.json", "results.parquet")}
+
+
+def out_dir_kind(d: Path) -> str | None:
+    """'run', 'compare' or 'batch' for a directory one of the commands wrote; None otherwise."""
+    for kind, markers in OUT_MARKERS.items():
+        if any((d / m).exists() for m in markers):
+            return kind
+    return None
+
+
+def check_writable(path: Path, option: str = "--out") -> None:
+    """`path` can be created (or written) by this process: its first existing ancestor is a
+    writable directory and `path` itself is not below a file."""
+    p = Path(os.path.abspath(path))
+    parent = p if p.exists() else p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"{option} {path}: {parent} is a file, not a directory; choose a path in a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{option} {path}: cannot write in {parent} (permission denied); choose a writable place")
+
+
+def check_out_dir(out_dir: Path, kind: str | None = None, force: bool = True, option: str = "--out") -> None:
+    """An output directory argument: new, an empty directory, or (`force`) one the same command
+    wrote before (`kind`: 'run', 'compare', 'batch'); never a file, never a directory of another kind."""
+    out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out {out_dir}: exists and is not a directory")
+        raise InputError(f"{option} {out_dir}: exists and is not a directory")
+    check_writable(out_dir, option)
+    if kind is None or not out_dir.is_dir() or not any(out_dir.iterdir()):
+        return
+    found = out_dir_kind(out_dir)
+    if found != kind:
+        what = f"a {found} directory" if found else "not empty and not written by vdm-traffic"
+        raise InputError(f"{option} {out_dir}: exists and is {what}; a {kind} writes into a new or empty "
+                         "directory (or one of its own): choose another --out")
+    if not force:
+        raise InputError(f"{option} {out_dir}: exists (an earlier {kind}); add --force to replace it "
+                         "or give another --out")
+
+
+def non_finite(data: Any, where: str = "") -> str | None:
+    """The dotted path of the first non-finite number (inf, nan) in TOML data, or None."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return where or "(value)"
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        found = non_finite(value, f"{where}.{key}" if where else str(key))
+        if found is not None:
+            return found
+    return None
+
+
+def check_finite(data: Any, source: str) -> None:
+    bad = non_finite(data)
+    if bad is not None:
+        raise InputError(f"{source}: {bad}: must be a finite number (inf and nan are not allowed)")
 
 
 def read_toml(path: Path, kind: str = "file") -> dict[str, Any]:
@@ -48,14 +107,18 @@ def describe_validation_error(source: str, err: ValidationError) -> str:
     """One line naming the field(s) at fault, e.g. ``my.toml: mass: Input should be > 0``."""
     parts = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        loc = ".".join(str(p) for p in e["loc"])
         msg = e["msg"]
+        for prefix in ("Value error, ", "Assertion failed, "):  # pydantic's wording, not ours
+            msg = msg.removeprefix(prefix)
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         elif e["type"] == "missing":
             msg = "missing field"
+        elif e["type"] == "finite_number":
+            msg = "must be a finite number (inf and nan are not allowed)"
         elif "input" in e and e["type"] not in ("value_error", "assertion_error"):
             msg = f"{msg} (got {e['input']!r})"
-        parts.append(f"{loc}: {msg}")
+        parts.append(f"{loc}: {msg}" if loc else msg)  # a model-level check names its fields itself
     more = f" (and {len(parts) - 2} more)" if len(parts) > 2 else ""
     return f"{source}: " + "; ".join(parts[:2]) + more
