@@ -20,7 +20,30 @@ RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+
+
+# physical ranges [low, high] of the numeric fields (SI; rpm): outside them it is not a road vehicle
+# the model can drive (also refuses values that make the integration blow up, e.g. inertia_z 1e-12)
+PHYSICAL_RANGES = {
+    "mass": (50.0, 1e5), "inertia_z": (10.0, 1e7), "lf": (0.1, 10.0), "lr": (0.1, 10.0), "length": (0.5, 30.0),
+    "width": (0.3, 5.0), "height": (0.3, 6.0), "front_overhang": (0.0, 5.0), "wheel_radius": (0.1, 2.0),
+    "brake_torque": (10.0, 1e6), "drag_coefficient": (0.0, 3.0), "frontal_area": (0.05, 30.0),
+    "cornering_stiffness_front": (1e3, 1e7), "cornering_stiffness_rear": (1e3, 1e7), "final_drive": (0.1, 50.0),
+    "idle_rpm": (0.0, 5000.0), "max_rpm": (500.0, 50000.0), "air_density": (0.1, 3.0),
+    "upshift_rpm": (1.0, 50000.0), "downshift_rpm": (1.0, 50000.0), "low_speed_blend": (0.01, 20.0),
+    "low_speed_blend_width": (0.01, 20.0), "kinematic_relaxation_time": (1e-3, 10.0),
+    "gear_ratios": (0.05, 30.0), "torque": (0.0, 1e5), "rpm": (0.0, 50000.0),
+}
+
+
+def _check_ranges(model: BaseModel, names) -> None:
+    for name in names:
+        value = getattr(model, name, None)
+        for v in value if isinstance(value, list) else [] if value is None else [value]:
+            low, high = PHYSICAL_RANGES[name]
+            if not low <= v <= high:
+                raise ValueError(f"{name} = {v:g} is outside the physical range [{low:g}, {high:g}]")
 
 
 class TorqueCurve(_Frozen):
@@ -53,6 +76,7 @@ class TorqueCurve(_Frozen):
             raise ValueError("rpm must be strictly increasing")
         if any(t < 0 for t in self.torque) or any(r < 0 for r in self.rpm):
             raise ValueError("rpm and torque must be >= 0")
+        _check_ranges(self, ("rpm", "torque"))
         return self
 
     def at_rad_s(self, omega: float) -> float:
@@ -113,6 +137,11 @@ class VehicleParams(_Frozen):
 
     @model_validator(mode="after")
     def _geometry_and_powertrain(self) -> "VehicleParams":
+        _check_ranges(self, [n for n in PHYSICAL_RANGES if n in VehicleParams.model_fields])
+        peak = max(self.torque_curve.at_rad_s(r * RPM_TO_RAD_S) for r in range(0, int(self.max_rpm) + 100, 100))
+        if not 0 < peak <= PHYSICAL_RANGES["torque"][1]:
+            raise ValueError(f"torque_curve: peak torque {peak:g} N m over 0..max_rpm must be in "
+                             f"(0, {PHYSICAL_RANGES['torque'][1]:g}]")
         if self.lf + self.lr + self.front_overhang > self.length:
             raise ValueError(
                 f"lf + lr + front_overhang = {self.lf + self.lr + self.front_overhang:.3f} m exceeds length = {self.length} m"
