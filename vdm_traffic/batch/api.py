@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vdm_traffic.batch.matrix import RunSpec, load_matrix
+from vdm_traffic.batch.matrix import RunSpec, check_runs_with_sumo, load_matrix
 from vdm_traffic.batch.pools import Hook, check_executor, make_pool, require_ray
 from vdm_traffic.batch.results import (PLAN_FILE, RESULTS_CSV, RESULTS_PARQUET, RUNS_DIR, STATUS_FAILED, STATUS_OK,
                                        build_table)
@@ -49,12 +49,14 @@ class BatchResult:
 
 def run_batch(matrix_path: Path, out_dir: Path, workers: int = 2, executor: str = "process",
               address: str | None = None, resume: bool = False, progress: bool = True,
-              hook: Hook | None = None) -> BatchResult:
+              hook: Hook | None = None, check_sumo: bool = False) -> BatchResult:
     """Run every run of a matrix file into `out_dir` (see the package doc and docs/batch.md).
 
     executor: "process", "ray" or "sequential" (this process, one run after another; `workers` is
     ignored). resume: skip runs already complete (status ok, by run id); without it every run is
     executed again. `hook(event, run, pid)` is called in the parent when a worker starts a run (tests).
+    check_sumo: start SUMO's pre-check on each distinct setup first (the CLI does), so options
+    SUMO refuses are bad input rather than failed runs.
     Bad input (matrix, scenarios, vehicles, options): InputError before anything is written.
     """
     t0 = time.perf_counter()
@@ -64,10 +66,12 @@ def run_batch(matrix_path: Path, out_dir: Path, workers: int = 2, executor: str 
     if address is not None and executor != "ray":
         raise InputError("--address only applies to --executor ray")
     out_dir = Path(out_dir)
-    check_out_dir(out_dir)
+    check_out_dir(out_dir, "batch")
     if executor == "ray":
         require_ray()
     spec, runs = load_matrix(matrix_path)
+    if check_sumo:
+        check_runs_with_sumo(str(matrix_path), runs)
 
     runs_dir = out_dir / RUNS_DIR
     runs_dir.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from vdm_traffic.batch.results import COORDINATE_COLUMNS
-from vdm_traffic.errors import InputError, describe_validation_error, read_toml
+from vdm_traffic.errors import InputError, check_finite, describe_validation_error, read_toml
 
 # scenario fields swept by other matrix tables (or not sweepable): [fields] may not set them
 _RESERVED_FIELDS = ("ego", "driver", "sumo.seed")
@@ -28,12 +28,13 @@ _Values = Annotated[list[Any], Field(min_length=1)]
 class MatrixSpec(BaseModel):
     """A matrix file (TOML, paths relative to it). Every list is crossed with every other."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
 
     scenarios: list[str] = Field(min_length=1, description="scenario files")
     vehicles: list[str] = Field(["midsize-sedan"], min_length=1,
                                 description="vehicle preset names or vehicle parameter .toml files (all egos)")
-    seeds: list[int] = Field([42], min_length=1, description="SUMO seeds")
+    seeds: list[Annotated[int, Field(ge=0, le=2**31 - 1)]] = Field([42], min_length=1,
+                                                                   description="SUMO seeds (0 to 2^31 - 1)")
     modes: list[Literal["dynamic", "kinematic"]] = Field(["dynamic"], min_length=1, description="driver modes")
     overrides: dict[str, _Values] = Field(default_factory=dict,
                                           description="vehicle parameter -> values (all egos), each key crossed")
@@ -41,8 +42,8 @@ class MatrixSpec(BaseModel):
                                        description="driver field -> values ('lateral.k' for gains), each key crossed")
     fields: dict[str, _Values] = Field(default_factory=dict,
                                        description="other scenario field by dotted path ('road.max_grade') -> values")
-    duration: float | None = Field(None, gt=0, description="simulated time of every run, s (default: the scenario's)")
-    timeout: float = Field(600.0, gt=0, description="wall-clock limit per run, s")
+    duration: float | None = Field(None, gt=0, le=1e7, description="simulated time of every run, s (default: the scenario's)")
+    timeout: float = Field(600.0, gt=0, le=1e6, description="wall-clock limit per run, s")
 
     @model_validator(mode="after")
     def _no_duplicates(self) -> "MatrixSpec":
@@ -55,7 +56,7 @@ class MatrixSpec(BaseModel):
             for v in values:
                 key = json.dumps(v, sort_keys=True, default=str)
                 if key in seen:
-                    raise ValueError(f"{name}: duplicate value {v!r}")
+                    raise ValueError(f"{name}: duplicate value {v!r}; give each value once")
                 seen.append(key)
         return self
 
@@ -152,6 +153,7 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
     path = Path(path)
     source = str(path)
     raw = read_toml(path, "matrix file")
+    check_finite(raw, source)
     try:
         spec = MatrixSpec.model_validate(raw)
     except ValidationError as err:
@@ -216,3 +218,22 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
         runs.append(RunSpec(run_id, coords, s_path, vehicle, seed, mode, task["overrides"], task["driver"],
                             task["fields"], spec.duration, spec.timeout, tuple(e.spec.id for e in scn.egos)))
     return spec, runs
+
+
+def check_runs_with_sumo(source: str | Path, runs: list[RunSpec]) -> None:
+    """Start SUMO's pre-check (vdm_traffic.scenario.check_with_sumo) once per distinct SUMO setup of
+    the runs (scenario file and [fields]; seeds, vehicles, modes and driver do not change what SUMO
+    loads). InputError naming the run on the first refusal."""
+    from vdm_traffic.scenario import check_with_sumo
+
+    done: set[str] = set()
+    for run in runs:
+        key = json.dumps([run.scenario, run.fields, run.duration], sort_keys=True, default=str)
+        if key in done:
+            continue
+        done.add(key)
+        try:
+            check_with_sumo(load_run_scenario(run.task()))
+        except InputError as err:
+            where = ", ".join(f"{k}={v}" for k, v in run.coordinates.items())
+            raise InputError(f"{source}: run ({where}): {err}") from None
