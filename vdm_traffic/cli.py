@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import math
+import os
+import re
 import sys
 from vdm_traffic._toml import tomllib
 from pathlib import Path
@@ -13,14 +14,22 @@ from typing import Any, Sequence
 
 from vdm_traffic import __version__
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
-from vdm_traffic.errors import InputError, check_out_dir
+from vdm_traffic.errors import InputError, check_out_dir, check_writable
 
 EXIT_BAD_INPUT = 2
+_CHOICE = re.compile(r"argument (\S+): invalid choice: '?(.*?)'? \(choose from (.*)\)$")
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage first by default)
-        raise InputError(message)
+        m = _CHOICE.match(message)
+        if m:  # "argument name: invalid choice: 'x' (choose from 'a', 'b')" in our words
+            what = m.group(1).split("/")[-1].lstrip("-")
+            what = {"name": "manoeuvre", "what": "schema", "command": "command"}.get(what, what)
+            choices = m.group(3).replace("'", "")
+            raise InputError(f"{self.prog}: unknown {what} {m.group(2)!r}; choose one of: {choices}")
+        message = re.sub(r"^argument (\S+): ", lambda g: g.group(1).split("/")[-1] + ": ", message)
+        raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
 def _overrides(pairs: Sequence[str]) -> dict[str, Any]:
@@ -89,6 +98,37 @@ def _print_summary(name: str, summary: dict[str, Any]) -> None:
             print(f"  {key}: {value}")
 
 
+# manoeuvre options: (low, high) of each (inclusive; speed, frequency, duration, dt, mu exclude 0)
+_MANEUVER_RANGES = {"speed": (0.0, 100.0), "steer": (-1.0, 1.0), "frequency": (0.0, 10.0), "radius": (5.0, 1e4),
+                    "to": (0.0, 100.0), "duration": (0.0, 3600.0), "dt": (1e-4, 0.1), "grade": (-60.0, 60.0),
+                    "bank": (-28.0, 28.0), "mu": (0.0, 2.0)}
+_POSITIVE = ("speed", "frequency", "duration", "mu")
+_MANEUVER_OPTIONS = {"step-steer": ("speed", "steer", "duration"), "sine-steer": ("speed", "steer", "frequency"),
+                     "steady-circle": ("radius",), "accel": ("duration",), "brake": ("speed",),
+                     "coastdown": ("speed", "to")}
+_MANEUVER_NEEDS = {"step-steer": ("speed", "steer"), "sine-steer": ("speed", "steer", "frequency"),
+                   "steady-circle": ("radius",), "brake": ("speed",), "coastdown": ("speed",), "accel": ()}
+
+
+def _check_maneuver_args(args: argparse.Namespace) -> None:
+    own = _MANEUVER_OPTIONS[args.name]
+    for name in _MANEUVER_RANGES:
+        value = getattr(args, name)
+        if value is None:
+            continue
+        if name not in own and name not in ("dt", "grade", "bank", "mu"):
+            raise InputError(f"maneuver {args.name}: --{name} does not apply (its options: "
+                             f"{', '.join('--' + o for o in own) or 'none'}, --dt, --grade, --bank, --mu)")
+        low, high = _MANEUVER_RANGES[name]
+        if not (math.isfinite(value) and low <= value <= high) or (name in _POSITIVE and value == 0):
+            unit = {"grade": " %", "bank": " degrees"}.get(name, "")
+            raise InputError(f"maneuver {args.name}: --{name} must be a finite number in "
+                             f"{'(' if name in _POSITIVE else '['}{low:g}, {high:g}]{unit}, got {value}")
+    for name in _MANEUVER_NEEDS[args.name]:
+        if getattr(args, name) is None:
+            raise InputError(f"maneuver {args.name} needs --{name}")
+
+
 def _cmd_maneuver(args: argparse.Namespace) -> int:
     from vdm_traffic import maneuvers
     from vdm_traffic.recording import write_table
@@ -97,15 +137,12 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix not in (".csv", ".parquet"):
         raise InputError(f"--out {out}: name must end in .csv or .parquet")
-    if args.mu is not None and not args.mu > 0:
-        raise InputError(f"--mu must be > 0, got {args.mu}")
+    if out.is_dir():
+        raise InputError(f"--out {out}: is a directory; give a file name ending in .csv or .parquet")
+    check_writable(out)
+    _check_maneuver_args(args)
     mp = compile_params(_vehicle(args))
     road = Road(grade=math.atan(args.grade / 100.0), bank=math.radians(args.bank), mu=args.mu or 0.0)
-    need = {"step-steer": ("speed", "steer"), "sine-steer": ("speed", "steer", "frequency"),
-            "steady-circle": ("radius",), "brake": ("speed",), "coastdown": ("speed",), "accel": ()}[args.name]
-    for field in need:
-        if getattr(args, field) is None:
-            raise InputError(f"maneuver {args.name} needs --{field}")
     common = {"dt": args.dt, "road": road}
     if args.name == "step-steer":
         res = maneuvers.step_steer(mp, args.speed, args.steer, duration=args.duration or 6.0, **common)
@@ -118,7 +155,7 @@ def _cmd_maneuver(args: argparse.Namespace) -> int:
     elif args.name == "brake":
         res = maneuvers.brake(mp, args.speed, **common)
     else:
-        res = maneuvers.coastdown(mp, args.speed, to_speed=args.to, **common)
+        res = maneuvers.coastdown(mp, args.speed, to_speed=args.to or 0.0, **common)
     write_table(res.table, out)
     _print_summary(res.name, res.summary)
     print(f"wrote {len(res.table['t'])} rows to {out}")
@@ -137,16 +174,25 @@ def _one_line(summary: dict[str, Any], out: Path) -> str:
     return f"{summary['mode']} run: " + "; ".join(parts) + f"; wall {summary['wall_time_s']:.1f} s -> {out}"
 
 
+def default_run_dir(scenario: Path, mode: str) -> Path:
+    """runs/<scenario's folder>[-<file stem>]-<mode>: shipped scenarios are all scenario.toml."""
+    name = scenario.parent.name if scenario.stem == "scenario" else f"{scenario.parent.name}-{scenario.stem}"
+    return Path("runs") / f"{name}-{mode}"
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from vdm_traffic.recording import CLEAN_END_REASONS
     from vdm_traffic.scenario import load_scenario
     from vdm_traffic.simulation import Simulation
 
+    from vdm_traffic.scenario import check_with_sumo
+
     scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode)
-    out = Path(args.out) if args.out else Path("runs") / f"{scn.path.stem}-{scn.spec.driver.mode}"
-    check_out_dir(out)
+    out = Path(args.out) if args.out else default_run_dir(scn.path, scn.spec.driver.mode)
+    check_out_dir(out, "run", force=bool(args.out) or args.force)
     if args.gui and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         raise InputError("--gui needs a display (DISPLAY is not set); run headless without --gui")
+    check_with_sumo(scn)
     with sumo_messages_to_log_only() as console:
         update, close = progress_bar(not args.quiet, console)
         try:
@@ -167,7 +213,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     try:
         result = compare(Path(args.scenario), Path(args.out), duration=args.duration, progress=not args.quiet,
-                         record_traffic=args.record_traffic)
+                         record_traffic=args.record_traffic, check_sumo=True, force=args.force)
     except RuntimeError as err:  # a child run crashed: its reason, one line
         print(f"vdm-traffic: compare failed: {str(err).splitlines()[0] if str(err) else err!r}", file=sys.stderr)
         return 1
@@ -178,7 +224,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from vdm_traffic.report import write_report
 
-    print(f"wrote {write_report(Path(args.dir))}")
+    d = Path(args.dir)
+    if d.is_dir():
+        check_writable(d, "report")
+    print(f"wrote {write_report(d)}")
     return 0
 
 
@@ -187,8 +236,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
-    result = run_batch(Path(args.matrix), Path(args.out), workers=args.workers, executor=args.executor,
-                       address=args.address, resume=args.resume, progress=not args.quiet)
+    try:
+        result = run_batch(Path(args.matrix), Path(args.out), workers=args.workers, executor=args.executor,
+                           address=args.address, resume=args.resume, progress=not args.quiet, check_sumo=True)
+    except KeyboardInterrupt as err:
+        print(f"vdm-traffic: batch interrupted; finish it with: vdm-traffic batch {args.matrix} --out {args.out} "
+              "--resume (complete runs are kept)", file=sys.stderr)
+        return getattr(err, "exit_code", 130)
     print(describe(result))
     return 0 if result.failed == 0 else 1
 
@@ -227,11 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steer", type=float, help="normalised steer in [-1, 1] (road wheel = max_steer_angle * steer)")
     p.add_argument("--frequency", type=float, help="Hz (sine-steer)")
     p.add_argument("--radius", type=float, help="m (steady-circle)")
-    p.add_argument("--to", type=float, default=0.0, help="m/s, coast-down end speed (default: stop)")
+    p.add_argument("--to", type=float, help="m/s, coast-down end speed (default: stop)")
     p.add_argument("--duration", type=float, help="s (step-steer default 6, accel default 60)")
     p.add_argument("--dt", type=float, default=0.01, help="output/driver step, s (default 0.01)")
-    p.add_argument("--grade", type=float, default=0.0, help="road grade, percent, + uphill")
-    p.add_argument("--bank", type=float, default=0.0, help="road bank, degrees, + pushes the car left")
+    p.add_argument("--grade", type=float, default=0.0, help="road grade, percent, + uphill (within +-60)")
+    p.add_argument("--bank", type=float, default=0.0, help="road bank, degrees, + pushes the car left (within +-28)")
     p.add_argument("--mu", type=float, help="tire-road friction (default: the vehicle's)")
     p.add_argument("--out", required=True, help="output table, .csv or .parquet")
     p.set_defaults(func=_cmd_maneuver)
@@ -239,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a scenario: dynamic (or kinematic) egos in SUMO traffic")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--mode", choices=["dynamic", "kinematic"], help="override the scenario's driver mode")
-    p.add_argument("--out", help="output directory (default runs/<scenario>-<mode>)")
+    p.add_argument("--out", help="output directory (default runs/<scenario folder>-<mode>)")
+    p.add_argument("--force", action="store_true", help="replace the default output directory of an earlier run")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
     p.add_argument("--gui", action="store_true", help="watch in sumo-gui (socket TraCI; slower)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -248,7 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="run a scenario kinematic then dynamic on identical traffic; metrics, "
                                        "plots, report.md")
     p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, help="output directory (new, empty, or an earlier compare's)")
+    p.add_argument("--force", action="store_true", help="accepted for symmetry with run (an earlier compare "
+                                                        "directory is replaced)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
     p.add_argument("--quiet", action="store_true", help="no progress")
     p.add_argument("--record-traffic", action="store_true",
@@ -291,6 +348,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # `... | head`: the reader has gone; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except (PermissionError, NotADirectoryError, FileExistsError, IsADirectoryError) as err:  # a path the
+        print(f"vdm-traffic: error: cannot write {err.filename}: {err.strerror}", file=sys.stderr)  # checks missed
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

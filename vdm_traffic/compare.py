@@ -15,6 +15,7 @@ DIR/
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -26,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from vdm_traffic.console import progress_bar, sumo_messages_to_log_only
-from vdm_traffic.errors import InputError, check_out_dir
+from vdm_traffic.errors import check_out_dir
 from vdm_traffic.recording import CLEAN_END_REASONS, write_json
 from vdm_traffic.report import MODES, write_compare_report
 
@@ -54,25 +55,13 @@ class CompareResult:
                    for s in self.summaries.values())
 
 
-def _traffic_patch(run_dir: Path):
-    """load_scenario patch: SUMO also writes all vehicles' FCD (scenario.sumo_args appends extra_args)."""
-    def patch(raw: dict[str, Any]) -> dict[str, Any]:
-        sumo = dict(raw.get("sumo") or {})
-        sumo["extra_args"] = list(sumo.get("extra_args") or []) + ["--fcd-output", str(run_dir / TRAFFIC_FCD)]
-        return {**raw, "sumo": sumo}
-    return patch
-
-
-def _check_out_dir(out_dir: Path) -> None:
-    """DIR may be new, empty, or an earlier compare output (then its outputs are replaced)."""
-    check_out_dir(out_dir)
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MARKER).is_file():
-        raise InputError(f"--out {out_dir}: exists, is not empty and is not a compare directory "
-                         f"(no {MARKER}); choose a new directory")
+def _check_out_dir(out_dir: Path, force: bool = True) -> None:
+    """DIR may be new, empty, or (force) an earlier compare output (then its outputs are replaced)."""
+    check_out_dir(out_dir, "compare", force)
 
 
 def compare(scenario_path: Path, out_dir: Path, duration: float | None = None, progress: bool = True,
-            record_traffic: bool = False) -> CompareResult:
+            record_traffic: bool = False, check_sumo: bool = False, force: bool = True) -> CompareResult:
     """Run the scenario kinematic then dynamic into out_dir/<mode>/, then write the metrics tables,
     plots and report.md. Bad input (scenario, duration, out_dir) raises InputError before anything
     is written. A run that fails inside SUMO still gives its directory (summary.json says why)
@@ -82,7 +71,11 @@ def compare(scenario_path: Path, out_dir: Path, duration: float | None = None, p
     from vdm_traffic.scenario import load_scenario
 
     scenarios = {m: load_scenario(scenario_path, duration=duration, mode=m) for m in MODES}
-    _check_out_dir(out_dir)
+    _check_out_dir(out_dir, force)
+    if check_sumo:  # what only SUMO can judge, before anything is written
+        from vdm_traffic.scenario import check_with_sumo
+
+        check_with_sumo(scenarios["kinematic"])
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in _OURS:  # an earlier compare's outputs
         p = out_dir / name
@@ -153,8 +146,9 @@ def _child(argv: list[str]) -> int:
     from vdm_traffic.scenario import load_scenario
     from vdm_traffic.simulation import Simulation
 
-    scn = load_scenario(scenario, duration=float(duration) if duration else None, mode=mode,
-                        patch=_traffic_patch(run_dir_p) if record == "1" else None)
+    scn = load_scenario(scenario, duration=float(duration) if duration else None, mode=mode)
+    if record == "1":  # SUMO also writes all vehicles' FCD into the run directory
+        scn = dataclasses.replace(scn, traffic_fcd=run_dir_p / TRAFFIC_FCD)
     run_dir_p.mkdir(parents=True, exist_ok=True)
     with sumo_messages_to_log_only() as console:
         update, close = progress_bar(progress == "1", console, label=mode)
