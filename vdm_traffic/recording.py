@@ -103,7 +103,9 @@ def rows_table(rows: Sequence[tuple], columns: tuple[Column, ...]) -> pa.Table:
 
 
 def write_fcd(path: str | Path, rows: Sequence[TrajectoryRow], cog_to_front: dict[str, float]) -> Path:
-    """The egos' trajectories in SUMO's FCD format (front-bumper positions, SUMO angles), for sumolib and sumo-gui."""
+    """The egos' trajectories in SUMO's FCD format (front-bumper positions, SUMO angles), for sumolib and sumo-gui.
+    The vehicles have SUMO's default type, so the file replays with the scenario's network alone:
+    `sumo -n NET --device.fcd-replay.file fcd.xml` (or sumo-gui)."""
     import math
     from xml.sax.saxutils import quoteattr
 
@@ -123,7 +125,7 @@ def write_fcd(path: str | Path, rows: Sequence[TrajectoryRow], cog_to_front: dic
                     speed = math.hypot(r.vx, r.vy)
                     pos = r.lane_pos
                     fh.write(f'        <vehicle id={quoteattr(r.ego)} x="{x:.2f}" y="{y:.2f}" z="{r.z:.2f}" '
-                             f'angle="{sumo_angle(r.yaw):.2f}" type="vdm_ego" speed="{speed:.2f}" '
+                             f'angle="{sumo_angle(r.yaw):.2f}" type="DEFAULT_VEHTYPE" speed="{speed:.2f}" '
                              f'pos="{0.0 if pos != pos else pos:.2f}" lane={quoteattr(r.lane)} '
                              f'slope="{math.degrees(r.slope):.2f}"/>\n')
                 fh.write("    </timestep>\n")

@@ -52,10 +52,25 @@ def directory_kind(d: Path) -> str:
                      f"kinematic/ + dynamic/ runs, or results.parquet)")
 
 
+def check_links_inside(d: Path) -> None:
+    """InputError when a symbolic link in `d` (any depth) points out of it: the report would read or
+    write through it (e.g. plots/ -> /elsewhere)."""
+    import os
+
+    root = Path(d).resolve()
+    for top, dirs, files in os.walk(d):
+        for name in dirs + files:
+            p = Path(top) / name
+            if p.is_symlink() and not p.resolve().is_relative_to(root):
+                raise InputError(f"{d}: {p} is a symbolic link out of the directory ({p.resolve()}); the report "
+                                 "reads and writes only inside it: remove the link")
+
+
 def write_report(d: Path) -> Path:
     """report.md (with its tables and PNGs) for a batch, compare or run directory; returns its path."""
     d = Path(d)
     kind = directory_kind(d)
+    check_links_inside(d)
     if kind == "batch":
         return write_batch_report(d)
     if kind == "compare":

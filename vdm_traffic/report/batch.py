@@ -13,8 +13,8 @@ from vdm_traffic.batch.results import (COORDINATE_COLUMNS, KEY_COLUMNS, METRIC_P
 from vdm_traffic.errors import InputError, one_line
 from vdm_traffic.report.plots import distribution_plots
 from vdm_traffic.report.run import plots_md
-from vdm_traffic.report.tables import (MODES, finite_number, fmt_value, group_key, is_number, md_table, write_csv,
-                                      write_text)
+from vdm_traffic.report.tables import (MODES, finite_number, fmt_value, group_key, is_number, md_table, md_text,
+                                      write_csv, write_text)
 
 OK_STATUSES = frozenset({STATUS_OK, "success", "succeeded", "done", "completed", "complete"})
 # bookkeeping columns of results.parquet (and of tables like it): neither coordinates nor metrics
@@ -159,7 +159,7 @@ def write_batch_report(d: Path) -> Path:
     write_csv(d / "failures.csv", fail_cols, [[group_key(r.get(c)) for c in fail_cols] for r in failed])
     plots = distribution_plots(ok_rows, metrics, units, pairs, plot_dir)
 
-    lines = [f"# Batch report: {d.name}", "",
+    lines = [f"# Batch report: {md_text(d.name)}", "",
              f"- {n} result rows ({len({str(r) for r in cols['run_id']})} runs): {len(ok_rows)} ok, "
              f"{len(failed)} failed",
              "- coordinates: " + (", ".join(f"`{c}`" for c in coords) or "none"),

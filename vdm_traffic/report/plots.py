@@ -143,7 +143,18 @@ def _net_file(run_dir: Path) -> Path | None:
         net = summary["config"]["sumo"]["net"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    return Path(net) if net and Path(net).is_file() else None
+    # the summary names the scenario's network (outside the run directory): read it only if it is
+    # one (a .net.xml[.gz] file with SUMO's network structure), never whatever file a summary names
+    if not isinstance(net, str) or not net.endswith((".net.xml", ".net.xml.gz")) or not Path(net).is_file():
+        return None
+    from vdm_traffic.errors import InputError
+    from vdm_traffic.sumo_inputs import read_net
+
+    try:
+        read_net(Path(net))
+    except InputError:
+        return None
+    return Path(net)
 
 
 def plot_trajectories_on_network(net_file: Path | None, runs: Mapping[str, Path], out_png: Path) -> Path:

@@ -110,8 +110,22 @@ def metrics_comparison(runs: Mapping[str, Path]) -> list[dict[str, Any]]:
     return rows
 
 
-def _md_escape(text: str) -> str:
-    return str(text).replace("|", "\\|").replace("\n", " ")
+_MD_SPECIAL = str.maketrans({"|": "\\|", "\n": " ", "\r": " ", "<": "&lt;", ">": "&gt;", "[": "\\[",
+                             "]": "\\]", "`": "\\`", "*": "\\*", "\\": "\\\\"})
+
+
+def md_text(text: Any) -> str:
+    """Text this package did not write (failure reasons, ids, names from files) as inert Markdown:
+    one line; no links, images, HTML, code or emphasis it could open."""
+    return str(text).translate(_MD_SPECIAL)
+
+
+def md_code(text: Any) -> str:
+    """`text` as an inline code span it cannot leave (one line, no backticks)."""
+    return "`" + " ".join(str(text).replace("`", "'").split()) + "`"
+
+
+_md_escape = md_text
 
 
 def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]], align: Sequence[str] | None = None) -> str:
