@@ -62,11 +62,17 @@ print(res.summary["egos"]["ego"]["end_reason"])
 
 
 def test_sumo_error_ends_cleanly_with_reason(tmp_path):
+    """The CLI's pre-check refuses what SUMO refuses (exit 2, nothing written); a Simulation started
+    without it (the API) ends cleanly with SUMO's reason."""
     f = _variant(tmp_path, "roundabout", 'extra_args = ["--no-such-option", "1"]')
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "vdm_traffic.cli", "run", str(f), "--out", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "SUMO refuses the scenario" in proc.stderr and not out.exists()
+    code = "import sys; from vdm_traffic.simulation import Simulation; Simulation(sys.argv[1], sys.argv[2]).run()"
+    proc = subprocess.run([sys.executable, "-c", code, str(f), str(out)], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["egos"]["ego"]["end_reason"].startswith("error: SUMO did not start")
     assert summary["failure"].startswith("error:")
