@@ -43,6 +43,9 @@ def directory_kind(d: Path) -> str:
     if not d.is_dir():
         raise InputError(f"{d}: not a directory")
     if (d / RESULTS_PARQUET).is_file():
+        if (d / "compare.json").exists():  # never replace one kind's report with another's
+            raise InputError(f"{d}: has both a batch's results.parquet and a compare's compare.json; "
+                             "report on a directory one command wrote")
         return "batch"
     if all((d / m / "trajectory.parquet").is_file() for m in MODES):
         return "compare"

@@ -60,6 +60,8 @@ def _coordinate_names(cols: Mapping[str, list[Any]], metrics: Sequence[str], bat
     swept: list[str] = []
     found = False
     for run_id in dict.fromkeys(str(r) for r in cols["run_id"]):
+        if Path(run_id).name != run_id or run_id in ("", ".", ".."):  # a crafted table: stay in runs/
+            continue
         for name in (run_id, run_id + PARTIAL_SUFFIX):
             status = read_status(batch_dir / RUNS_DIR / name)
             coords = status.get("coordinates") if isinstance(status, dict) else None
