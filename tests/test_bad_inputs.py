@@ -637,5 +637,42 @@ def test_cli_subprocess_bad_matrix_and_maneuver(tmp_path):
 def test_the_suite_has_at_least_200_cases():
     n = (len(SCENARIO_CASES) + len(NET_CASES) + 1 + len(CONFIG_CASES) + len(ADDITIONAL_CASES) + 3 + 6
          + len(VEHICLE_CASES) + len(MATRIX_CASES) + len(PRECHECK_CASES) + 1 + len(MANEUVER_CASES) + len(CLI_CASES)
-         + len(_OUT_NAMES) + 3 + len(SUBPROCESS_CASES) * 2 + 2)
+         + len(_OUT_NAMES) + 3 + len(SUBPROCESS_CASES) * 2 + 2 + 3)
     assert n >= 200, n
+
+
+def test_report_refuses_a_directory_of_two_kinds(tmp_path, capsys):
+    from vdm_traffic.recording import write_table
+
+    d = tmp_path / "mixed"
+    d.mkdir()
+    write_table({"run_id": ["a"], "status": ["ok"]}, d / "results.parquet")
+    (d / "compare.json").write_text("{}")
+    line = _main(capsys, "report", str(d))
+    assert "has both a batch's results.parquet and a compare's compare.json" in line
+    assert not (d / "report.md").exists()
+
+
+def test_batch_report_run_ids_stay_inside_runs(tmp_path, monkeypatch):
+    import vdm_traffic.report.batch as rb
+    from vdm_traffic.recording import write_table
+
+    d = tmp_path / "batch"
+    d.mkdir()
+    write_table({"run_id": ["../../secret", "ok1"], "status": ["ok", "ok"], "scenario": ["s", "s"]},
+                d / "results.parquet")
+    asked = []
+    monkeypatch.setattr(rb, "read_status", lambda p: asked.append(Path(p)) or None)
+    rb._coordinate_names(rb._read_results(d / "results.parquet"), [], d)
+    assert asked and all(p.resolve().is_relative_to((d / "runs").resolve()) for p in asked)
+
+
+def test_interrupted_batch_names_resume(tmp_path, capsys, monkeypatch):
+    import vdm_traffic.batch as batch
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(batch, "run_batch", interrupted)
+    rc = main(["batch", "m.toml", "--out", str(tmp_path / "out")])
+    assert rc == 130 and "--resume" in capsys.readouterr().err

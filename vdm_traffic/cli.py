@@ -213,7 +213,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     try:
         result = compare(Path(args.scenario), Path(args.out), duration=args.duration, progress=not args.quiet,
-                         record_traffic=args.record_traffic, check_sumo=True, force=args.force)
+                         record_traffic=args.record_traffic, check_sumo=True)
     except RuntimeError as err:  # a child run crashed: its reason, one line
         print(f"vdm-traffic: compare failed: {str(err).splitlines()[0] if str(err) else err!r}", file=sys.stderr)
         return 1
@@ -294,7 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--mode", choices=["dynamic", "kinematic"], help="override the scenario's driver mode")
     p.add_argument("--out", help="output directory (default runs/<scenario folder>-<mode>)")
-    p.add_argument("--force", action="store_true", help="replace the default output directory of an earlier run")
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier run in the default output directory (an explicit --out of a run is "
+                        "replaced anyway)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
     p.add_argument("--gui", action="store_true", help="watch in sumo-gui (socket TraCI; slower)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -304,8 +306,6 @@ def build_parser() -> argparse.ArgumentParser:
                                        "plots, report.md")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output directory (new, empty, or an earlier compare's)")
-    p.add_argument("--force", action="store_true", help="accepted for symmetry with run (an earlier compare "
-                                                        "directory is replaced)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
     p.add_argument("--quiet", action="store_true", help="no progress")
     p.add_argument("--record-traffic", action="store_true",
