@@ -120,6 +120,7 @@ SCENARIO_CASES: dict[str, tuple[str, str]] = {
     "depart at end": (INSERTED_SCN.replace("depart = 5.0", "depart = 30.0"), "is not before the end of the run"),
     "depart inf": (INSERTED_SCN.replace("depart = 5.0", "depart = inf"), "ego.0.depart: must be a finite number"),
     "depart nan": (INSERTED_SCN.replace("depart = 5.0", "depart = nan"), "ego.0.depart: must be a finite number"),
+    "route-file ego departs before begin": (_sumo(CONFIG_SCN, "begin = 70.0"), "departs at 60 s, before the begin 70 s"),
     "route-file ego departs after end": (CONFIG_SCN.replace("duration = 90.0", "duration = 50.0"), "ego 'ego' departs at 60 s, not before the end"),
     # road
     "friction unknown edge": (_ego(CONFIG_SCN, "") + "[road]\nfriction = { nowhere = 0.5 }\n", "road.friction: edge 'nowhere' is not in the network"),
@@ -158,6 +159,8 @@ CONFIG_CASES: dict[str, tuple[str, str]] = {
     "save config in config": ('<save-configuration value="x.cfg"/>', "<save-configuration>"),
     "random in config": ('<random value="true"/>', "changes the random numbers"),
     "unknown option in config": ('<no-such-thing value="1"/>', "SUMO has no option 'no-such-thing'"),
+    "log in config": ('<log value="x.log"/>', "'log' is set by the scenario: use output.sumo_log"),
+    "output prefix in config": ('<output-prefix value="/tmp/"/>', "<output-prefix>"),
     "two nets": (None, "net-file names 2 files"),
     "broken xml": (None, "not a valid SUMO config: XML error at line"),
 }
@@ -676,3 +679,14 @@ def test_interrupted_batch_names_resume(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(batch, "run_batch", interrupted)
     rc = main(["batch", "m.toml", "--out", str(tmp_path / "out")])
     assert rc == 130 and "--resume" in capsys.readouterr().err
+
+
+def test_config_may_carry_gui_settings_and_report_switches(tmp_path):
+    cfg = tmp_path / "c.sumocfg"
+    cfg.write_text(f'<configuration><input><net-file value="{NET}"/><route-files value="{ROU}"/></input>'
+                   '<gui_only><gui-settings-file value="view.xml"/><start value="true"/></gui_only>'
+                   '<report><no-warnings value="true"/></report></configuration>')
+    f = tmp_path / "scenario.toml"
+    f.write_text(f'[sumo]\nconfig = "{cfg}"\nduration = 90.0\nextra_args = ["--time-to-teleport", "4", "-v"]\n'
+                 '[[ego]]\nid = "ego"\n')
+    assert load_scenario(f).spec.sumo.extra_args == ["--time-to-teleport", "4", "-v"]

@@ -25,8 +25,8 @@ def one_line(err: BaseException) -> str:
 
 
 # what marks an output directory of each kind (the first file a command writes there)
-OUT_MARKERS = {"run": ("summary.json", "trajectory.parquet"), "compare": ("compare.json",),
-               "batch": ("plan.json", "results.parquet")}
+OUT_MARKERS = {"run": ("summary.json", "trajectory.parquet", "sumo.log"), "compare": ("compare.json",),
+               "batch": ("plan.json", "results.parquet", "runs")}
 
 
 def out_dir_kind(d: Path) -> str | None:

@@ -351,6 +351,9 @@ def load_scenario(path: str | Path, duration: float | None = None, mode: str | N
                 raise InputError(f"{path}: ego {e.id!r} is not a vehicle in the route files "
                                  f"({', '.join(p.name for p in routes) or 'none given'})")
             depart = known[e.id]
+            if depart is not None and depart < begin:
+                raise InputError(f"{path}: ego {e.id!r} departs at {depart:g} s, before the begin {begin:g} s "
+                                 "(SUMO drops it); begin earlier")
             if depart is not None and depart >= end:
                 raise InputError(f"{path}: ego {e.id!r} departs at {depart:g} s, not before the end of the run "
                                  f"({end:g} s = begin + duration); run longer")

@@ -30,7 +30,7 @@ _ALLOWED_REPORT = {"verbose", "no-warnings", "aggregate-warnings", "xml-validati
 _SCENARIO_FIELD = {"configuration-file": "sumo.config", "net-file": "sumo.net", "route-files": "sumo.routes",
                    "additional-files": "sumo.additional", "begin": "sumo.begin", "end": "sumo.duration",
                    "step-length": "sumo.step_length", "seed": "sumo.seed", "log": "output.sumo_log",
-                   "fcd-output": "output.fcd"}
+                   "fcd-output": "output.fcd (the egos' fcd.xml; all vehicles: compare --record-traffic)"}
 _BOOL_VALUES = {"true", "false", "on", "off", "yes", "no", "1", "0", "x", "-"}
 
 
@@ -42,7 +42,11 @@ class SumoOption:
 
     @property
     def allowed(self) -> bool:
-        if self.type == "FILE" or "output" in self.name or self.name.endswith(".file"):
+        if "output" in self.name or self.name.endswith(".file"):
+            return False
+        if self.section == "gui_only":  # sumo-gui's settings (a settings file is read, never written)
+            return True
+        if self.type == "FILE":
             return False
         return self.section in _ALLOWED_SECTIONS or (self.section == "report" and self.name in _ALLOWED_REPORT)
 
@@ -84,6 +88,8 @@ def check_sumo_args(args: Sequence[str], what: str = "extra_args") -> None:
     """Parse `args` like SUMO does (--name=value, --name value, -x value, bool switches) and raise
     ValueError naming the first option not on the allow-list (options SUMO does not know are left
     to the pre-check, which reports SUMO's own message)."""
+    if not args:
+        return
     options = sumo_options()
     i = 0
     while i < len(args):
@@ -122,9 +128,8 @@ def check_config_options(options: dict[str, list[str]], cfg: Path) -> None:
         opt = known.get(name)
         if opt is None:
             raise InputError(f"{cfg}: <{name}>: SUMO has no option {name!r}")
-        if opt.name not in CONFIG_OWN and not opt.allowed and opt.name != "no-step-log":
-            reason = _refuse(opt, name).split(": ", 1)[-1] if opt.name in _SCENARIO_FIELD else _refuse(opt, name)
-            raise InputError(f"{cfg}: <{name}>: {reason.replace('extra_args', 'a scenario config')}")
+        if opt.name not in CONFIG_OWN and not opt.allowed:
+            raise InputError(f"{cfg}: <{name}>: {_refuse(opt, name).replace('extra_args', 'a scenario config')}")
 
 
 # -- files --------------------------------------------------------------------------------------
