@@ -111,7 +111,12 @@ SCENARIO_CASES: dict[str, tuple[str, str]] = {
     "override nan gear": (_ego(CONFIG_SCN, "overrides = { gear_ratios = [3.5, nan] }"), "gear_ratios.1: must be a finite number"),
     "override tiny wheel": (_ego(CONFIG_SCN, "overrides = { wheel_radius = 1e-9 }"), "wheel_radius = 1e-09 is outside the physical range"),
     "override bool": (_ego(CONFIG_SCN, "overrides = { mass = true }"), "mass: Input should be a valid number"),
-    "depart lane word": (_ego(INSERTED_SCN, 'depart_lane = "middle"'), "ego.0.depart_lane"),
+    "depart lane word": (_ego(INSERTED_SCN, 'depart_lane = "middle"'),
+                         "ego.0.depart_lane: expected one of random, free, allowed, best, first or a number (got 'middle')"),
+    "key typo": (_sumo(CONFIG_SCN, "steplength = 0.1"), "sumo.steplength: unknown key (did you mean 'step_length'?)"),
+    "ego key typo": (_ego(CONFIG_SCN, 'prest = "suv"'), "ego.0.prest: unknown key (did you mean 'preset'?)"),
+    "section typo": (CONFIG_SCN + "[rood]\n", "rood: unknown key (did you mean 'road'?)"),
+    "driver mode": (CONFIG_SCN + "[driver]\nmode = 'fast'\n", "driver.mode: expected one of dynamic, kinematic"),
     "depart lane index": (_ego(INSERTED_SCN, 'depart_lane = "7"'), "depart_lane 7 does not exist: edge 'hw_in' has"),
     "depart lane negative": (_ego(INSERTED_SCN, 'depart_lane = "-1"'), "ego.0.depart_lane"),
     "depart speed word": (_ego(INSERTED_SCN, 'depart_speed = "fast"'), "ego.0.depart_speed"),
@@ -332,6 +337,7 @@ MATRIX_CASES = {
                              "edge 'nowhere' is not in the network"),
     "driver inf": (f'scenarios = ["{RB}"]\n[driver]\nsteer_rate = [inf]\n', "driver.steer_rate.0: must be a finite"),
     "vehicle typo": (f'scenarios = ["{RB}"]\nvehicles = ["suvv"]\n', "unknown preset 'suvv'"),
+    "override typo": (f'scenarios = ["{RB}"]\n[overrides]\nmas = [1.0]\n', "'mas' is not a vehicle parameter (did you mean 'mass'?)"),
 }
 
 

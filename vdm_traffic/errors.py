@@ -103,6 +103,44 @@ def read_toml(path: Path, kind: str = "file") -> dict[str, Any]:
         raise InputError(f"{path}: cannot read: {err.strerror}") from None
 
 
+def _model_at(model: Any, loc: tuple) -> Any:
+    """The pydantic model class at `loc` below `model` (through lists, dicts, optionals), or None."""
+    import typing
+
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = getattr(model, "model_fields", None)
+        if fields is None or part not in fields:
+            return None
+        model = fields[part].annotation
+        while typing.get_args(model) and not hasattr(model, "model_fields"):  # list[X], X | None, dict[str, X]
+            model = next((a for a in typing.get_args(model) if hasattr(a, "model_fields")), typing.get_args(model)[-1])
+    return model
+
+
+def _did_you_mean(err: ValidationError, loc: tuple) -> str:
+    import difflib
+
+    model = _model_at(next((m for m in _models() if m.__name__ == err.title), None), loc[:-1])
+    names = list(getattr(model, "model_fields", {}))
+    close = difflib.get_close_matches(str(loc[-1]), names, n=1, cutoff=0.6) if names else []
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _models() -> list[Any]:
+    """The models whose files people write (scenario, vehicle, matrix), for suggestions."""
+    import sys
+
+    out = []
+    for module, name in (("vdm_traffic.scenario", "ScenarioSpec"), ("vdm_traffic.vehicle.params", "VehicleParams"),
+                         ("vdm_traffic.batch.matrix", "MatrixSpec")):
+        mod = sys.modules.get(module)
+        if mod is not None and hasattr(mod, name):
+            out.append(getattr(mod, name))
+    return out
+
+
 def describe_validation_error(source: str, err: ValidationError) -> str:
     """One line naming the field(s) at fault, e.g. ``my.toml: mass: Input should be > 0``."""
     parts = []
@@ -111,12 +149,17 @@ def describe_validation_error(source: str, err: ValidationError) -> str:
         msg = e["msg"]
         for prefix in ("Value error, ", "Assertion failed, "):  # pydantic's wording, not ours
             msg = msg.removeprefix(prefix)
+        if e["type"] == "finite_number":
+            msg = "must be a finite number (inf and nan are not allowed)"
+        elif e["type"] == "string_pattern_mismatch":  # ^(a|b|[0-9]+)$ -> one of a, b or a number
+            words = (e.get("ctx") or {}).get("pattern", "").strip("^$()").split("|")
+            names = [w for w in words if w.isidentifier()]
+            if names:
+                msg = f"expected one of {', '.join(names)}" + (" or a number" if len(names) < len(words) else "")
         if e["type"] == "extra_forbidden":
-            msg = "unknown key"
+            msg = "unknown key" + _did_you_mean(err, e["loc"])
         elif e["type"] == "missing":
             msg = "missing field"
-        elif e["type"] == "finite_number":
-            msg = "must be a finite number (inf and nan are not allowed)"
         elif "input" in e and e["type"] not in ("value_error", "assertion_error"):
             msg = f"{msg} (got {e['input']!r})"
         parts.append(f"{loc}: {msg}" if loc else msg)  # a model-level check names its fields itself

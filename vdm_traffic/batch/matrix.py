@@ -3,6 +3,7 @@ the patch that turns a scenario file into one run's scenario (apply_patch). See 
 
 from __future__ import annotations
 
+import difflib
 import functools
 import hashlib
 import itertools
@@ -139,8 +140,10 @@ def _check_keys(source: str, table: str, keys, model: type[BaseModel], forbidden
             fields = getattr(m, "model_fields", None)
             if fields is None or part not in fields or ".".join(parts[: i + 1]) in forbidden:
                 what = "a vehicle parameter" if table == "overrides" else "a driver field"
+                close = difflib.get_close_matches(part, list(fields or ()), n=1, cutoff=0.6)
                 raise InputError(f"{source}: {table}: {key!r} is not {what}"
-                                 + (" (use modes)" if key == "mode" else ""))
+                                 + (" (use modes)" if key == "mode" else f" (did you mean {close[0]!r}?)" if close
+                                    else ""))
             m = fields[part].annotation
 
 
