@@ -97,6 +97,8 @@ SCENARIO_CASES: dict[str, tuple[str, str]] = {
     "route files": (_sumo(CONFIG_SCN, f'extra_args = ["--route-files", "{ROU}"]'), "use sumo.routes"),
     "additional files": (_sumo(CONFIG_SCN, 'extra_args = ["-a", "x.add.xml"]'), "use sumo.additional"),
     "config in extra": (_sumo(CONFIG_SCN, f'extra_args = ["-c", "{CFG}"]'), "use sumo.config"),
+    "collision action": (_sumo(CONFIG_SCN, 'extra_args = ["--collision.action", "none"]'), "set by vdm-traffic itself"),
+    "no step log": (_sumo(CONFIG_SCN, 'extra_args = ["--no-step-log"]'), "set by vdm-traffic itself"),
     "remote port": (_sumo(CONFIG_SCN, 'extra_args = ["--remote-port", "8813"]'), "'--remote-port' is not allowed"),
     "load state": (_sumo(CONFIG_SCN, 'extra_args = ["--load-state", "s.xml"]'), "'--load-state'"),
     "output prefix": (_sumo(CONFIG_SCN, 'extra_args = ["--output-prefix", "/tmp/"]'), "'--output-prefix'"),
@@ -354,8 +356,10 @@ def test_bad_matrix(tmp_path, case):
 PRECHECK_CASES = {
     "unknown option": ('extra_args = ["--no-such-option", "1"]', "SUMO refuses the scenario: On processing option '--no-such-option'"),
     "bad option value": ('extra_args = ["--time-to-teleport", "abc"]', "SUMO refuses the scenario"),
-    "option given twice": ('extra_args = ["--collision.action", "none"]', "was already set"),
-    "bad enum value": ('extra_args = ["--collision.action", "explode"]', "SUMO refuses the scenario"),
+    "option given twice": ('extra_args = ["--time-to-teleport", "3", "--time-to-teleport", "4"]', "was already set"),
+    "bad enum value": ('extra_args = ["--default.carfollowmodel", "Nope"]', "Unknown model 'Nope'"),
+    "bad scale": ('extra_args = ["--scale", "-1"]', "Invalid scaling factor"),
+    "bad int": ('extra_args = ["--threads", "abc"]', "While processing option 'threads'"),
 }
 
 

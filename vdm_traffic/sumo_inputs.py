@@ -31,6 +31,7 @@ _SCENARIO_FIELD = {"configuration-file": "sumo.config", "net-file": "sumo.net", 
                    "additional-files": "sumo.additional", "begin": "sumo.begin", "end": "sumo.duration",
                    "step-length": "sumo.step_length", "seed": "sumo.seed", "log": "output.sumo_log",
                    "fcd-output": "output.fcd (the egos' fcd.xml; all vehicles: compare --record-traffic)"}
+_SET_BY_US = {"collision.action", "collision.check-junctions", "no-step-log"}  # Scenario.sumo_args
 _BOOL_VALUES = {"true", "false", "on", "off", "yes", "no", "1", "0", "x", "-"}
 
 
@@ -75,6 +76,8 @@ def sumo_env() -> dict[str, str]:
 
 
 def _refuse(option: SumoOption, given: str) -> str:
+    if option.name in _SET_BY_US:
+        return f"{given!r} is set by vdm-traffic itself (SUMO takes an option once); leave it out"
     if option.name in _SCENARIO_FIELD:
         return f"{given!r} is set by the scenario: use {_SCENARIO_FIELD[option.name]}"
     if option.section == "random_number" or option.name == "random":
@@ -101,7 +104,7 @@ def check_sumo_args(args: Sequence[str], what: str = "extra_args") -> None:
         names = [body] if token.startswith("--") or len(body) == 1 else list(body)  # -vW: two switches
         for name in names:
             opt = options.get(name)
-            if opt is not None and not opt.allowed:
+            if opt is not None and (not opt.allowed or opt.name in _SET_BY_US):
                 raise ValueError(f"{what}: {_refuse(opt, token)}")
         opt = options.get(names[-1])
         if opt is None:  # unknown to SUMO: the pre-check gives SUMO's own message; skip its value
