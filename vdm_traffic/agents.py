@@ -18,8 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, understeer_gradient
-from vdm_traffic.driver.longitudinal import pedals_for_force, required_force, road_load
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive
 from vdm_traffic.driver.planner import plan
 from vdm_traffic.maneuvers import gear_for_speed
 from vdm_traffic.recording import motion_values
@@ -28,9 +27,12 @@ from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
 from vdm_traffic.vehicle.backend import FloatOps, clip
 from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm
-from vdm_traffic.vehicle.integrate import stepper, substeps
+from vdm_traffic.vehicle.integrate import substeps
+from vdm_traffic.vehicle.inverse import road_load, understeer_gradient
+from vdm_traffic.vehicle.model import KinematicBicycle, step as vehicle_step, stepper
 from vdm_traffic.vehicle.params import VehicleParams
-from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState, compile_params
+from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params, stack_fields,
+                                       stack_params, stack_states, unstack_state)
 
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
 
@@ -111,6 +113,11 @@ class _Agent:
 
     def after_step(self, sumo: Sumo) -> None:
         pass
+
+    def on_last_edge(self) -> bool:
+        """The last reading had the vehicle on its route's last edge (where SUMO lets it arrive)."""
+        r = self.reading
+        return r is not None and r.route_index >= len(self.route) - 1
 
 
 class DynamicEgo(_Agent):
@@ -222,8 +229,10 @@ class SumoDrivenEgo(_Agent):
 
     def start(self, sumo: Sumo, t: float) -> None:
         self.status = EgoStatus("active", None, t, None)
+        self.route = sumo.route(self.id)
         self.grade = self.road_conditions.clamp(sumo.read(self.id).slope)
         self.prev_yaw: float | None = None
+        self.model = KinematicBicycle(self.mp)
 
     def before_step(self, sumo: Sumo, t: float) -> str | None:
         return self._read(sumo, t, motion=True)
@@ -242,14 +251,42 @@ class SumoDrivenEgo(_Agent):
         road = self.road_conditions.road(self.grade, r.edge)
         gear = gear_for_speed(v, mp)
         f_aero, f_roll, f_grade = road_load(v, mp, road)
-        need = required_force(v, a, mp, road)  # the inverse model, as the driver uses it
-        throttle, brake = pedals_for_force(need, v, gear, mp)
-        delta = math.atan(mp.wheelbase * yaw_rate / v) if v > 0.5 else 0.0
+        inv = self.model.inverse(v, a, yaw_rate, road, gear)  # the inverse model, as the driver uses it
         ay = v * yaw_rate
         motion = MotionValues(
-            x=x, y=y, yaw=r.yaw, vx=v, vy=0.0, yaw_rate=yaw_rate, ax=a, ay=ay, throttle=min(throttle, 1.0),
-            brake=min(brake, 1.0), steer=delta / mp.max_steer, delta=delta, gear=gear + 1,
-            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=max(need, 0.0),
-            f_brake=max(-need, 0.0), f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
+            x=x, y=y, yaw=r.yaw, vx=v, vy=0.0, yaw_rate=yaw_rate, ax=a, ay=ay, throttle=min(inv.throttle, 1.0),
+            brake=min(inv.brake, 1.0), steer=inv.steer, delta=inv.wheel_angle, gear=gear + 1,
+            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=max(inv.force, 0.0),
+            f_brake=max(-inv.force, 0.0), f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
             f_yf=mp.mass * ay * mp.lr / mp.wheelbase, f_yr=mp.mass * ay * mp.lf / mp.wheelbase)
         return self._row(sumo, t, motion, False, False)
+
+
+def act_batch(agents: list[DynamicEgo], sumo: Sumo, t: float, cache: dict) -> list[tuple[str, Exception]]:
+    """`act` for many dynamic egos with their vehicle models as one numpy batch (the same physics;
+    numpy's per-call cost makes a batch step with stacking cost ~1 ms + 9 us per ego against ~20 us
+    per float-kernel step: the batch wins from about 80 egos). `cache` keeps the stacked parameters.
+    Returns the egos whose pose SUMO refused, with the error."""
+    key = tuple(a.id for a in agents)
+    params = cache.get(key)
+    if params is None:
+        params = cache[key] = stack_params([a.mp for a in agents])
+    first = agents[0]
+    h = first.dt / first.control_steps
+    for a in agents:
+        a.begin_step()
+    for j in range(first.control_steps):
+        for a in agents:
+            a.decide(t, j)
+        states, forces = vehicle_step(stack_states([a.state for a in agents]),
+                                      stack_fields(Controls, [a.controls for a in agents]), params,
+                                      stack_fields(Road, [a.road for a in agents]), h, first.cfg.max_substep)
+        for i, a in enumerate(agents):
+            a.state, a.forces = unstack_state(states, i), Forces(*(float(f[i]) for f in forces))
+    failed = []
+    for a in agents:
+        try:
+            a.push(sumo, t)
+        except SumoError as err:
+            failed.append((a.id, err))
+    return failed
