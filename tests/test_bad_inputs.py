@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import shutil
 import subprocess
 import textwrap
 from pathlib import Path
@@ -593,12 +594,20 @@ def test_fcd_replays_in_sumo(tmp_path):
         return TrajectoryRow(**{c.name: values[c.name] for c in TRAJECTORY})
 
     fcd = write_fcd(tmp_path / "fcd.xml", [row(0.1 * i, 10.0 + 2.0 * i) for i in range(30)], {"ego": 2.0})
+    args = ["-n", str(NET), "--device.fcd-replay.file", str(fcd), "--end", "3", "--step-length", "0.1"]
     replay = tmp_path / "replayed.xml"
-    proc = subprocess.run([sumo_binary(), "-n", str(NET), "--device.fcd-replay.file", str(fcd), "--end", "3",
-                           "--step-length", "0.1", "--fcd-output", str(replay), "--no-step-log", "true"],
+    proc = subprocess.run([sumo_binary(), *args, "--fcd-output", str(replay), "--no-step-log", "true"],
                           capture_output=True, text=True, timeout=60, env=sumo_env())
     assert proc.returncode == 0, proc.stderr
     assert 'id="ego"' in replay.read_text()
+    xvfb = shutil.which("xvfb-run")
+    if xvfb is None:
+        pytest.skip("sumo-gui replay needs xvfb-run")
+    gui_replay = tmp_path / "gui_replayed.xml"
+    proc = subprocess.run([xvfb, "-a", sumo_binary("sumo-gui"), *args, "--start", "--quit-on-end", "--fcd-output",
+                           str(gui_replay)], capture_output=True, text=True, timeout=120, env=sumo_env())
+    assert proc.returncode == 0, proc.stderr
+    assert 'id="ego"' in gui_replay.read_text()
 
 
 # -- through the CLI subprocess: a representative subset ---------------------------------------
