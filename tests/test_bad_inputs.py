@@ -709,3 +709,15 @@ def test_config_may_carry_gui_settings_and_report_switches(tmp_path):
     f.write_text(f'[sumo]\nconfig = "{cfg}"\nduration = 90.0\nextra_args = ["--time-to-teleport", "4", "-v"]\n'
                  '[[ego]]\nid = "ego"\n')
     assert load_scenario(f).spec.sumo.extra_args == ["--time-to-teleport", "4", "-v"]
+
+
+@pytest.mark.sumo
+def test_sumo_outputs_go_through_the_scenario_into_the_run_directory(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(RB.read_text().replace('config = "roundabout.sumocfg"', f'config = "{RB.parent / "roundabout.sumocfg"}"')
+                 + '\n[output]\nsumo = ["tripinfo", "summary"]\n')
+    out = tmp_path / "out"
+    proc = run_cli("run", str(f), "--out", str(out), "--duration", "32", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "tripinfo.xml").is_file() and "<summary" in (out / "summary.xml").read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]

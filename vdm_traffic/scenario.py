@@ -13,13 +13,14 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from vdm_traffic.driver.driver import DriverConfig
 from vdm_traffic.errors import InputError, check_finite, describe_validation_error, read_toml
-from vdm_traffic.sumo_inputs import check_config_options, check_sumo_args, precheck, read_demand, read_net
+from vdm_traffic.sumo_inputs import (SUMO_OUTPUTS, check_config_options, check_sumo_args, precheck, read_demand,
+                                     read_net)
 from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset, preset_names, with_overrides
 
 MAX_TIME = 1e7  # s (115 days): SUMO's times are milliseconds in 64 bits, runs are far shorter
@@ -128,6 +129,9 @@ class RoadSection(_Frozen):
 class OutputSection(_Frozen):
     fcd: bool = Field(True, description="write fcd.xml (the egos in SUMO's FCD format)")
     sumo_log: bool = Field(True, description="write SUMO's messages to sumo.log")
+    sumo: list[Literal[tuple(SUMO_OUTPUTS)]] = Field(  # type: ignore[valid-type]
+        default_factory=list, description="SUMO outputs written as <name>.xml in the run directory: "
+                                          + ", ".join(SUMO_OUTPUTS))
 
 
 class ScenarioSpec(_Frozen):
@@ -178,7 +182,8 @@ class Scenario:
         text = json.dumps(self.resolved, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    def sumo_args(self, log_file: Path | None = None) -> list[str]:
+    def sumo_args(self, log_file: Path | None = None, out_dir: Path | None = None) -> list[str]:
+        """sumo's arguments; with `out_dir`, the [output] sumo files are written there."""
         s = self.spec.sumo
         args = ["-c", str(self.config)] if self.config else ["-n", str(self.net)]
         if not self.config:
@@ -194,6 +199,8 @@ class Scenario:
             args += ["--log", str(log_file)]
         if self.traffic_fcd is not None:
             args += ["--fcd-output", str(self.traffic_fcd)]
+        for name in self.spec.output.sumo if out_dir is not None else ():
+            args += [SUMO_OUTPUTS[name], str(Path(out_dir) / f"{name}.xml")]
         return args + list(s.extra_args)
 
 

@@ -65,7 +65,7 @@ class Simulation:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             log = self.out_dir / "sumo.log" if scn.spec.output.sumo_log else None
         self._wall0 = time.perf_counter()
-        self.sumo = start_sumo(scn.sumo_args(log), gui=self.gui)
+        self.sumo = start_sumo(scn.sumo_args(log, self.out_dir), gui=self.gui)
         road = scn.spec.road
         conditions = RoadConditions.of(road.bank, road.friction, road.grade_filter_time, road.max_grade,
                                        scn.spec.sumo.step_length)

@@ -32,6 +32,10 @@ _SCENARIO_FIELD = {"configuration-file": "sumo.config", "net-file": "sumo.net", 
                    "step-length": "sumo.step_length", "seed": "sumo.seed", "log": "output.sumo_log",
                    "fcd-output": "output.fcd (the egos' fcd.xml; all vehicles: compare --record-traffic)"}
 _SET_BY_US = {"collision.action", "collision.check-junctions", "no-step-log"}  # Scenario.sumo_args
+# SUMO outputs a scenario may ask for ([output] sumo = [...]): written as <name>.xml in the run directory
+SUMO_OUTPUTS = {"tripinfo": "--tripinfo-output", "summary": "--summary-output", "vehroute": "--vehroute-output",
+                "statistics": "--statistic-output", "collisions": "--collision-output",
+                "lanechanges": "--lanechange-output", "emissions": "--emission-output", "queues": "--queue-output"}
 _BOOL_VALUES = {"true", "false", "on", "off", "yes", "no", "1", "0", "x", "-"}
 
 
