@@ -479,18 +479,13 @@ def test_bad_cli_options(tmp_path, capsys, case):
 def _out_cases(tmp_path: Path) -> dict[str, tuple[list[str], str]]:
     afile = tmp_path / "afile"
     afile.write_text("x")
-    compare_dir = tmp_path / "a_compare"
-    compare_dir.mkdir()
-    (compare_dir / "compare.json").write_text("{}")
-    batch_dir = tmp_path / "a_batch"
-    batch_dir.mkdir()
-    (batch_dir / "plan.json").write_text("{}")
-    run_dir = tmp_path / "a_run"
-    run_dir.mkdir()
-    (run_dir / "summary.json").write_text("{}")
-    other = tmp_path / "other"
-    other.mkdir()
-    (other / "notes.txt").write_text("mine")
+    made = []
+    for name, marker in (("a_compare", "compare.json"), ("a_batch", "plan.json"), ("a_run", "summary.json"),
+                         ("other", "notes.txt")):  # a directory of each kind, and someone else's
+        (tmp_path / name).mkdir()
+        (tmp_path / name / marker).write_text("{}")
+        made.append(tmp_path / name)
+    compare_dir, batch_dir, run_dir, other = made
     matrix = tmp_path / "m.toml"
     matrix.write_text(f'scenarios = ["{RB}"]\n')
     scn = str(RB)
