@@ -43,6 +43,9 @@ def directory_kind(d: Path) -> str:
     if not d.is_dir():
         raise InputError(f"{d}: not a directory")
     if (d / RESULTS_PARQUET).is_file():
+        if (d / "compare.json").exists():  # never replace one kind's report with another's
+            raise InputError(f"{d}: has both a batch's results.parquet and a compare's compare.json; "
+                             "report on a directory one command wrote")
         return "batch"
     if all((d / m / "trajectory.parquet").is_file() for m in MODES):
         return "compare"
@@ -52,10 +55,25 @@ def directory_kind(d: Path) -> str:
                      f"kinematic/ + dynamic/ runs, or results.parquet)")
 
 
+def check_links_inside(d: Path) -> None:
+    """InputError when a symbolic link in `d` (any depth) points out of it: the report would read or
+    write through it (e.g. plots/ -> /elsewhere)."""
+    import os
+
+    root = Path(d).resolve()
+    for top, dirs, files in os.walk(d):
+        for name in dirs + files:
+            p = Path(top) / name
+            if p.is_symlink() and not p.resolve().is_relative_to(root):
+                raise InputError(f"{d}: {p} is a symbolic link out of the directory ({p.resolve()}); the report "
+                                 "reads and writes only inside it: remove the link")
+
+
 def write_report(d: Path) -> Path:
     """report.md (with its tables and PNGs) for a batch, compare or run directory; returns its path."""
     d = Path(d)
     kind = directory_kind(d)
+    check_links_inside(d)
     if kind == "batch":
         return write_batch_report(d)
     if kind == "compare":
