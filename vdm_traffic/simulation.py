@@ -134,6 +134,8 @@ class Simulation:
         """End the run (egos still driving: "duration", or the failure), close SUMO, write the outputs."""
         if self.result is not None:
             return self.result
+        if self.progress and self.failure is None:  # every ego ended early: the run is complete all the same
+            self.progress(self.scenario.spec.sumo.duration, self.scenario.spec.sumo.duration)
         with _signals_deferred():  # a signal now must not cost the outputs
             if self.plugin is not None:
                 self.plugin.finish(*((self.failure, self.failure) if self.failure else ("duration", "not departed")))
