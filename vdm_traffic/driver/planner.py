@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol, Sequence
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.driver.reference import DrivePath, drive_path
-from vdm_traffic.driver.speed_profile import braking_profile, curve_speed
+from vdm_traffic.driver.speed_profile import accelerating_profile, body_window_min, braking_profile, curve_speed
 from vdm_traffic.sumo.adapter import EgoReading, SumoError
 from vdm_traffic.sumo.convert import front_from_cog
 from vdm_traffic.vehicle.state import ModelParams, VehicleState
@@ -27,6 +27,8 @@ LOOKAHEAD_TIME = 2.0  # s: the look-ahead is the braking distance at curve_decel
 LOOKAHEAD_EXTRA = 50.0  # m on top
 KERNEL_TIME, KERNEL_MIN = 4.0, 30.0  # s, m: corners are spread over at most this much driving (no more cutting than needed)
 BLEND_TIME, BLEND_MIN = 3.0, 40.0  # s, m: a rebuilt path returns from the ego's offset over this
+PROFILE_WINDOW = 5.0  # m: the allowed speed is the lowest over this window (about a car length)
+PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and between curves)
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
@@ -205,7 +207,9 @@ def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], 
     path = drive_path(raw, corridor, s_car - PATH_BEHIND, s_car, float(offset or 0.0), blend, longest)
     v_allowed = curve_speed(path.kappa, cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low,
                             cfg.curve_speed_high)
-    path.profile = braking_profile(v_allowed, path.node_spacing, decel).tolist()
+    ds = path.node_spacing
+    v_allowed = accelerating_profile(body_window_min(v_allowed, ds, PROFILE_WINDOW), ds, PROFILE_ACCEL)
+    path.profile = braking_profile(v_allowed, ds, decel).tolist()
     return path
 
 

@@ -35,6 +35,25 @@ def curve_speed(kappa: np.ndarray, a_low: float, a_high: float, v_low: float, v_
     return v
 
 
+def body_window_min(v: np.ndarray, ds: float, length: float) -> np.ndarray:
+    """Lowest allowed speed within +-length/2 around each node (the car's body spans it; ripples of
+    the path's curvature do not reach the speed as pulses)."""
+    k = max(int(round(0.5 * length / ds)), 0)
+    out = np.asarray(v, float).copy()
+    for j in range(1, k + 1):
+        out[:-j] = np.minimum(out[:-j], v[j:])
+        out[j:] = np.minimum(out[j:], v[:-j])
+    return out
+
+
+def accelerating_profile(v: np.ndarray, ds: float, accel: float) -> np.ndarray:
+    """v_j^2 <= v_i^2 + 2 accel (s_j - s_i) for j >= i: no more than `accel` out of a curve or
+    between two (a driver does not speed up for a few metres between corners)."""
+    v2 = np.asarray(v, float) ** 2
+    ramp = 2.0 * accel * ds * np.arange(v2.size)
+    return np.sqrt(np.maximum(np.minimum.accumulate(v2 - ramp) + ramp, 0.0))
+
+
 def braking_profile(v_allowed: np.ndarray, ds: float, decel: float) -> np.ndarray:
     """v_i^2 <= v_j^2 + 2 decel (s_j - s_i) for all j >= i: reach every node's speed by braking at decel."""
     v2 = np.asarray(v_allowed, float) ** 2
