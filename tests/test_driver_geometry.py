@@ -72,3 +72,17 @@ def test_city_right_turn(tmp_path):
     assert np.percentile(np.abs(c["ay"]), 99) <= 4.0
     assert np.min(c["ax"]) >= -4.5
     assert ego["lateral_offset_max_m"] <= 0.8
+
+
+def test_driving_quality_tool_prints_a_row_per_scenario():
+    from cosim_helpers import ROOT
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "driving_quality.py"), "--only", "roundabout",
+                           "--no-shared"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("roundabout | ego |")]
+    assert len(rows) == 1
+    cells = rows[0].split(" | ")
+    assert float(cells[2]) == pytest.approx(1.0, abs=0.1)  # travel time dynamic / kinematic
+    assert cells[-1] == "arrived/arrived"

@@ -63,6 +63,8 @@ def run(scenario: Path, mode: str, out: Path) -> dict:
 
 
 def trajectory(out: Path, ego: str) -> dict[str, np.ndarray]:
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))  # run as a script from anywhere: the package of this checkout
     from vdm_traffic.recording import rows_of, table_columns
     import pyarrow.parquet as pq
     return rows_of(table_columns(pq.read_table(out / "trajectory.parquet")), ego)
