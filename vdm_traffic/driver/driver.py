@@ -135,7 +135,10 @@ def drive(
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
     to reach speed v_target [m/s] in time_to_target [s] and track `path`."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
-    proj = path.project(*front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front), memory.hint)
+    hint = memory.hint
+    if hint is not None and getattr(path, "node_hint", None) is not None:
+        hint = path.node_hint(memory.s + state.vx * dt)  # the node spacing is 1 m: start where the bumper will be
+    proj = path.project(*front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front), hint)
     offset = proj.offset - lane_change_offset(memory.lane_change, proj.s)
     heading_error = math.remainder(state.yaw - path.heading(proj.s), 2.0 * math.pi)
     kappa = path.curvature(proj.s + state.vx * cfg.preview_time)

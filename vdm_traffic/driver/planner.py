@@ -127,7 +127,7 @@ def _intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float
         f = v_sumo
     else:
         f = min(max(v_sumo, f - cfg.intent_decay * dt), v_sumo + cfg.intent_band)
-    return f, memory._replace(v_intent=f)
+    return f, (memory if f == memory.v_intent else memory._replace(v_intent=f))
 
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
@@ -136,7 +136,7 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
     v = state.vx if state.vx > 0.0 else 0.0
     need = lookahead(v, decel)
     ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
-    front = front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front)
+    front = _Front(state, mp)  # computed only when a path is (re)built
     lc = memory.lane_change
     if lc is not None and lc.done(memory.s):
         memory = memory._replace(lane_change=None, last_lane_change_end=t)
@@ -158,8 +158,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
                                     and discretionary_ok(memory, cfg, target_lane, t, path, v)):
                 raw = path_from(net, ego_id, route, target_lane, r.route_index, ahead + r.lane_pos,
                                 best.get(target_lane))
-                path = reference_path(net, raw, front, None, cfg, decel, width, v)
-                proj = path.project(*front, path.node_hint(r.lane_pos))
+                path = reference_path(net, raw, front.xy, None, cfg, decel, width, v)
+                proj = path.project(*front.xy, path.node_hint(r.lane_pos))
                 length = lane_change_length(abs(proj.offset), v, cfg)
                 memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
                                          hint=proj.segment, s=proj.s, lat_integral=0.0, lc_from=r.lane,
@@ -168,8 +168,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
         elif path is None or (on_normal_lane and net.lane_edge(r.lane) not in path.edges):
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
             raw = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
-            path = reference_path(net, raw, front, "here", cfg, decel, width, v)
-            memory, fresh = _on(path, front, memory, max(r.lane_pos, 0.0)), True
+            path = reference_path(net, raw, front.xy, "here", cfg, decel, width, v)
+            memory, fresh = _on(path, front.xy, memory, max(r.lane_pos, 0.0)), True
     if not fresh and path is not None and memory.hint is not None:
         remaining = path.length - memory.s
         if remaining < need and net.lane_edge(path.lanes[-1]) != route[-1]:
@@ -177,11 +177,25 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
             start = path.lane_starts[path.lanes.index(lane)]
             raw = path_from(net, ego_id, route, lane, r.route_index, ahead + memory.s - start)
             old_offset = path.offset_at(memory.s) if isinstance(path, DrivePath) else 0.0
-            path = reference_path(net, raw, front, old_offset, cfg, decel, width, v)
-            memory, fresh = _on(path, front, memory, memory.s - start), True
+            path = reference_path(net, raw, front.xy, old_offset, cfg, decel, width, v)
+            memory, fresh = _on(path, front.xy, memory, memory.s - start), True
     if path is None:
         raise SumoError(f"ego {ego_id!r}: no reference path")
     return path, memory, fresh
+
+
+class _Front:
+    """The front bumper's position, computed when first asked for."""
+
+    def __init__(self, state: VehicleState, mp: ModelParams) -> None:
+        self._state, self._mp, self._xy = state, mp, None
+
+    @property
+    def xy(self) -> tuple[float, float]:
+        if self._xy is None:
+            st = self._state
+            self._xy = front_from_cog(st.x, st.y, st.yaw, self._mp.cog_to_front)
+        return self._xy
 
 
 def _on(path: "DrivePath", front: tuple[float, float], memory: DriverMemory, s_guess: float) -> DriverMemory:
