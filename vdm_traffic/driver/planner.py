@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol, Sequence
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.driver.reference import DrivePath, drive_path
-from vdm_traffic.driver.speed_profile import braking_profile, curve_speed
+from vdm_traffic.driver.speed_profile import accelerating_profile, body_window_min, braking_profile, curve_speed
 from vdm_traffic.sumo.adapter import EgoReading, SumoError
 from vdm_traffic.sumo.convert import front_from_cog
 from vdm_traffic.vehicle.state import ModelParams, VehicleState
@@ -27,6 +27,8 @@ LOOKAHEAD_TIME = 2.0  # s: the look-ahead is the braking distance at curve_decel
 LOOKAHEAD_EXTRA = 50.0  # m on top
 KERNEL_TIME, KERNEL_MIN = 4.0, 30.0  # s, m: corners are spread over at most this much driving (no more cutting than needed)
 BLEND_TIME, BLEND_MIN = 3.0, 40.0  # s, m: a rebuilt path returns from the ego's offset over this
+PROFILE_WINDOW = 5.0  # m: the allowed speed is the lowest over this window (about a car length)
+PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and between curves)
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
@@ -125,7 +127,7 @@ def _intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float
         f = v_sumo
     else:
         f = min(max(v_sumo, f - cfg.intent_decay * dt), v_sumo + cfg.intent_band)
-    return f, memory._replace(v_intent=f)
+    return f, (memory if f == memory.v_intent else memory._replace(v_intent=f))
 
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
@@ -134,7 +136,7 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
     v = state.vx if state.vx > 0.0 else 0.0
     need = lookahead(v, decel)
     ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
-    front = front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front)
+    front = _Front(state, mp)  # computed only when a path is (re)built
     lc = memory.lane_change
     if lc is not None and lc.done(memory.s):
         memory = memory._replace(lane_change=None, last_lane_change_end=t)
@@ -156,8 +158,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
                                     and discretionary_ok(memory, cfg, target_lane, t, path, v)):
                 raw = path_from(net, ego_id, route, target_lane, r.route_index, ahead + r.lane_pos,
                                 best.get(target_lane))
-                path = reference_path(net, raw, front, None, cfg, decel, width, v)
-                proj = path.project(*front, path.node_hint(r.lane_pos))
+                path = reference_path(net, raw, front.xy, None, cfg, decel, width, v)
+                proj = path.project(*front.xy, path.node_hint(r.lane_pos))
                 length = lane_change_length(abs(proj.offset), v, cfg)
                 memory = memory._replace(lane_change=LaneChange(proj.s, length, proj.offset),
                                          hint=proj.segment, s=proj.s, lat_integral=0.0, lc_from=r.lane,
@@ -166,8 +168,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
         elif path is None or (on_normal_lane and net.lane_edge(r.lane) not in path.edges):
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
             raw = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
-            path = reference_path(net, raw, front, "here", cfg, decel, width, v)
-            memory, fresh = _on(path, front, memory, max(r.lane_pos, 0.0)), True
+            path = reference_path(net, raw, front.xy, "here", cfg, decel, width, v)
+            memory, fresh = _on(path, front.xy, memory, max(r.lane_pos, 0.0)), True
     if not fresh and path is not None and memory.hint is not None:
         remaining = path.length - memory.s
         if remaining < need and net.lane_edge(path.lanes[-1]) != route[-1]:
@@ -175,11 +177,25 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
             start = path.lane_starts[path.lanes.index(lane)]
             raw = path_from(net, ego_id, route, lane, r.route_index, ahead + memory.s - start)
             old_offset = path.offset_at(memory.s) if isinstance(path, DrivePath) else 0.0
-            path = reference_path(net, raw, front, old_offset, cfg, decel, width, v)
-            memory, fresh = _on(path, front, memory, memory.s - start), True
+            path = reference_path(net, raw, front.xy, old_offset, cfg, decel, width, v)
+            memory, fresh = _on(path, front.xy, memory, memory.s - start), True
     if path is None:
         raise SumoError(f"ego {ego_id!r}: no reference path")
     return path, memory, fresh
+
+
+class _Front:
+    """The front bumper's position, computed when first asked for."""
+
+    def __init__(self, state: VehicleState, mp: ModelParams) -> None:
+        self._state, self._mp, self._xy = state, mp, None
+
+    @property
+    def xy(self) -> tuple[float, float]:
+        if self._xy is None:
+            st = self._state
+            self._xy = front_from_cog(st.x, st.y, st.yaw, self._mp.cog_to_front)
+        return self._xy
 
 
 def _on(path: "DrivePath", front: tuple[float, float], memory: DriverMemory, s_guess: float) -> DriverMemory:
@@ -205,7 +221,9 @@ def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], 
     path = drive_path(raw, corridor, s_car - PATH_BEHIND, s_car, float(offset or 0.0), blend, longest)
     v_allowed = curve_speed(path.kappa, cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low,
                             cfg.curve_speed_high)
-    path.profile = braking_profile(v_allowed, path.node_spacing, decel).tolist()
+    ds = path.node_spacing
+    v_allowed = accelerating_profile(body_window_min(v_allowed, ds, PROFILE_WINDOW), ds, PROFILE_ACCEL)
+    path.profile = braking_profile(v_allowed, ds, decel).tolist()
     return path
 
 
