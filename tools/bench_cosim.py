@@ -28,11 +28,11 @@ from pathlib import Path
 from vdm_traffic.scenario import load_scenario
 from vdm_traffic.simulation import Simulation
 scn = load_scenario(sys.argv[1], duration=float(sys.argv[2]), mode=sys.argv[3])
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 res = Simulation(scn, Path(sys.argv[4])).run()
-wall = time.perf_counter() - t0
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 ego_steps = sum(e["rows"] or 0 for e in res.summary["egos"].values())
-print(json.dumps({"wall": wall, "steps": res.summary["steps"], "ego_steps": ego_steps,
+print(json.dumps({"wall": wall, "cpu": cpu, "steps": res.summary["steps"], "ego_steps": ego_steps,
                   "reasons": sorted({e["end_reason"] for e in res.summary["egos"].values()})}))
 """
 
@@ -156,14 +156,17 @@ def main() -> None:
         return user_loop(args.duration, args.repeat)
 
     best: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     steps: dict[str, int] = {}
     for _ in range(args.repeat):  # interleaved, best of n: the machine is shared
         for mode in ("kinematic", "dynamic"):
             r = run(SCENARIO, args.duration, mode)
             best[mode], steps[mode] = min(best.get(mode, float("inf")), r["wall"]), r["steps"]
+            cpu[mode] = min(cpu.get(mode, float("inf")), r["cpu"])
     print(f"highway_merge, {args.duration:.0f} s simulated, one ego: kinematic {best['kinematic']:.2f} s "
           f"({steps['kinematic']} steps), dynamic {best['dynamic']:.2f} s ({steps['dynamic']} steps), "
-          f"ratio dynamic/kinematic = {best['dynamic'] / best['kinematic']:.3f}")
+          f"ratio dynamic/kinematic = {best['dynamic'] / best['kinematic']:.3f} (wall), "
+          f"{cpu['dynamic'] / cpu['kinematic']:.3f} (CPU time: steadier on a shared machine)")
 
     if args.only == "ratio":
         return

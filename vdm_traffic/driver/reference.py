@@ -34,6 +34,7 @@ import math
 from typing import Sequence
 
 import numpy as np
+import numpy.ma  # noqa: F401 - np.unique and np.median import it on first use: 15 ms inside the first path build
 
 from vdm_traffic.driver.path import LanePath
 
