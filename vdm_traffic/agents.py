@@ -238,6 +238,12 @@ class DynamicEgo(_Agent):
     def snapshot(self) -> EgoSnapshot:
         return EgoSnapshot(self.state, self.forces, self.controls)
 
+    def now(self) -> EgoSnapshot:
+        """The model state now (where SUMO shows the car after the step just run), before the coming step."""
+        if self._step_start is None:
+            return self.snapshot()
+        return EgoSnapshot(*self._step_start[:3])
+
 
 class SumoDrivenEgo(_Agent):
     """SUMO drives; the row's model columns are derived from SUMO's motion (inverse model)."""

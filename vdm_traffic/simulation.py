@@ -58,14 +58,19 @@ class Simulation:
         self._wall0 = time.perf_counter()
 
     # -- lifecycle --------------------------------------------------------------------------
-    def start(self) -> None:
+    def start(self, sumo: Sumo | None = None) -> None:
+        """Start SUMO, or reload the running `sumo` (TraCI load: no new process) with this scenario."""
         scn = self.scenario
         log = None
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             log = self.out_dir / "sumo.log" if scn.spec.output.sumo_log else None
         self._wall0 = time.perf_counter()
-        self.sumo = start_sumo(scn.sumo_args(log), gui=self.gui)
+        if sumo is not None:
+            sumo.reload([*scn.sumo_args(log), "--start", "--quit-on-end"] if self.gui else scn.sumo_args(log))
+            self.sumo = sumo
+        else:
+            self.sumo = start_sumo(scn.sumo_args(log), gui=self.gui)
         road = scn.spec.road
         conditions = RoadConditions.of(road.bank, road.friction, road.grade_filter_time, road.max_grade,
                                        scn.spec.sumo.step_length)

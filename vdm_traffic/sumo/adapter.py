@@ -177,6 +177,26 @@ class SumoSession(SumoNetwork):
             except Exception:  # noqa: BLE001 - closing a crashed SUMO must not mask the real error
                 pass
 
+    def reload(self, args: Sequence[str]) -> None:
+        """Restart this SUMO with new command-line arguments (without the binary) in the same process
+        (TraCI `load`): the listeners added here are removed, a pending moveToXY is consumed first
+        (libsumo 1.28 crashes on a load with one pending), per-run state and network caches are reset."""
+        for listener_id in self._listeners:
+            try:
+                self._sim.removeStepListener(listener_id)
+            except Exception:  # noqa: BLE001 - a dead connection has none left
+                pass
+        self._listeners.clear()
+        try:
+            if self._move_pending:
+                self._sim.simulationStep()
+            self._sim.load(list(args))
+        except self._error as err:
+            raise SumoError(f"SUMO did not load: {err}") from None
+        self._move_pending = False
+        self._seen_collisions.clear()
+        SumoNetwork.__init__(self, self._sim)
+
     def __enter__(self) -> "SumoSession":
         return self
 
