@@ -8,11 +8,12 @@
 - DiscreteMetaAction: 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER (highway-env's
   indices; longitudinal only: 0 SLOWER, 1 IDLE, 2 FASTER; lateral only: 0 LANE_LEFT, 1 IDLE,
   2 LANE_RIGHT). FASTER / SLOWER move the target speed to target_speeds[index of the present speed
-  +- 1] (highway-env's MDPVehicle); lane changes start one change where there is a lane. Executed by
-  the driver through `plugin.command(id, lane_change=+-1, max_speed=target)`: the target caps the
-  driver's speed below SUMO's safe speed (a leader, the limit), and SUMO's own lane-change wishes
-  are ignored from the first action on. A lane change the driver cannot start within the action
-  (on a junction, within 3 s of the last one) is dropped, like highway-env's change to no lane.
+  +- 1] (highway-env's MDPVehicle); LANE_LEFT / LANE_RIGHT ask for one change to that lane, none
+  where there is no lane. Executed by the driver through `plugin.command(id, lane_change=+-1,
+  max_speed=target)`: the target caps the driver's speed below SUMO's safe speed (a leader, the
+  limit), and SUMO's own lane-change wishes are ignored from the first action on. A change the
+  driver cannot start at once (on a junction, within 3 s of the last one) stays asked for through
+  the following IDLE / FASTER / SLOWER actions, like highway-env's target lane.
 """
 
 from __future__ import annotations
@@ -104,10 +105,14 @@ class DiscreteMetaAction:
             speed = self.plugin.agents[self.ego].now().state.vx
             step = 1 if name == "FASTER" else -1
             self.speed_index = int(np.clip(self.speed_to_index(speed) + step, 0, self.target_speeds.size - 1))
-        elif name == "LANE_LEFT":
-            lane = 1
-        elif name == "LANE_RIGHT":
-            lane = -1
+        agent = self.plugin.agents[self.ego]
+        if name in ("LANE_LEFT", "LANE_RIGHT"):
+            r = agent.reading  # SUMO's lane index counts from the right
+            lanes = self.plugin.sumo.edge_lane_count(r.edge) if r.lane else 0
+            want = 1 if name == "LANE_LEFT" else -1
+            lane = want if r.lane and 0 <= r.lane_index + want < lanes else 0  # no lane there: no change
+        elif agent.command is not None:
+            lane = agent.command.lane_change  # a change asked for and not started yet goes on (a target lane)
         self.plugin.command(self.ego, lane_change=lane, max_speed=self.target_speed)
 
     def lane_change(self, name: str) -> bool:

@@ -17,6 +17,7 @@ from vdm_traffic.env.config import ConfigError, resolve_config
 from vdm_traffic.env.observation import KinematicsObservation
 from vdm_traffic.errors import InputError
 from vdm_traffic.scenario import Scenario, load_scenario
+from vdm_traffic.sumo.adapter import SumoError
 
 TRUNCATING = ("arrived",)  # ego end reasons that truncate; every other one (collision, removed, ...) terminates
 _LIBSUMO_OWNER: list[int] = []  # id of the env that holds this process's libsumo (one SUMO per process)
@@ -130,7 +131,14 @@ class SumoEnv(gym.Env):
         for k in range(self.frames):
             if k == 0 or act.per_frame:
                 act.apply(prepared)
-            sumo.step()
+            try:
+                sumo.step()
+            except SumoError:
+                if sumo.exists(self.ego):
+                    raise
+                # the ego was removed by another client: libsumo fails the step at its end (the ego's
+                # context subscription), after SUMO moved on and before the listeners ran: run ours
+                plugin.step()
             if self.agent.status.phase != "active":
                 break
         status = self.agent.status
