@@ -28,10 +28,10 @@ import numpy as np
 import traci.constants as tc
 
 from vdm_traffic.env.config import LANE_WIDTH, MAX_SPEED
-from vdm_traffic.sumo.convert import yaw_from_sumo_angle
 
 PERCEPTION_DISTANCE = 5.0 * MAX_SPEED  # m, highway-env's AbstractEnv.PERCEPTION_DISTANCE
 LANE_VARS = ("long_off", "lat_off", "ang_off")
+POS, SPEED, ANGLE = tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ANGLE
 
 
 def _wrap(a: float) -> float:
@@ -71,7 +71,7 @@ class KinematicsObservation:
         self.user_range = cfg["features_range"]
         self.np_random = np_random_getter
         self.lane_vars = any(f in LANE_VARS for f in self.features)
-        self.vars = [tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ANGLE, tc.VAR_LENGTH]
+        self.vars = [POS, SPEED, ANGLE]
         if self.lane_vars:
             self.vars += [tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_LANEPOSITION_LAT]
         self.shape = (self.count, len(self.features))
@@ -89,7 +89,8 @@ class KinematicsObservation:
             ranges = {"x": [-5.0 * MAX_SPEED, 5.0 * MAX_SPEED], "y": [-LANE_WIDTH * max_lanes, LANE_WIDTH * max_lanes],
                       "vx": [-2.0 * MAX_SPEED, 2.0 * MAX_SPEED], "vy": [-2.0 * MAX_SPEED, 2.0 * MAX_SPEED]}
         # lmap(v, [a, b], [-1, 1]) = (v - a) * 2 / (b - a) - 1, per column
-        self._norm = [(self._index[f], r[0], 2.0 / (r[1] - r[0])) for f, r in ranges.items() if f in self._index]
+        self._norm_of = {f: (r[0], 2.0 / (r[1] - r[0])) for f, r in ranges.items() if self.normalize}
+        self._lengths: dict[str, float] = {}  # half lengths of the vehicles seen (static per vehicle)
 
     # -- per step ---------------------------------------------------------------------------
     def observe(self, snapshot, reading, lane_count: int, distance: float) -> np.ndarray:
@@ -107,62 +108,67 @@ class KinematicsObservation:
             n = max(lane_count, 1)
             ego.update(x=distance, y=(n - 1 - max(reading.lane_index, 0)) * LANE_WIDTH - reading.lateral_offset,
                        vx=st.vx * cr - st.vy * sr, vy=-(st.vx * sr + st.vy * cr), heading=-rel)
-        rows = [self._row(ego)]
+        flat = self._row(ego)
         others = []
-        behind = self.behind
-        results = self.v.getContextSubscriptionResults(self.ego)
-        for vid, r in results.items():
-            if vid == self.ego:
+        behind, ego_id, lengths = self.behind, self.ego, self._lengths
+        r2 = PERCEPTION_DISTANCE * PERCEPTION_DISTANCE
+        for vid, r in self.v.getContextSubscriptionResults(ego_id).items():
+            if vid == ego_id:
                 continue
-            px, py = r[tc.VAR_POSITION]
-            oyaw = yaw_from_sumo_angle(r[tc.VAR_ANGLE])
+            half = lengths.get(vid)
+            if half is None:
+                half = lengths[vid] = 0.5 * self.v.getLength(vid)
+            px, py = r[POS]
+            oyaw = math.radians(90.0 - r[ANGLE])  # SUMO: degrees clockwise from north
             oc, os_ = math.cos(oyaw), math.sin(oyaw)
-            half = 0.5 * r[tc.VAR_LENGTH]
             dx, dy = px - half * oc - st.x, py - half * os_ - st.y
-            if dx * dx + dy * dy >= PERCEPTION_DISTANCE * PERCEPTION_DISTANCE:
+            if dx * dx + dy * dy >= r2:
                 continue
             lon = dx * c + dy * s
             if lon <= behind:
                 continue
             others.append((abs(lon), vid, lon, dx, dy, r, oyaw, oc, os_))
         others.sort()
+        rows = 1
         for _, vid, lon, dx, dy, r, oyaw, oc, os_ in others[:self.count - 1]:
-            sp = r[tc.VAR_SPEED]
+            sp = r[SPEED]
             ovx, ovy = sp * oc, sp * os_
             if self.absolute:
                 d = {"presence": 1.0, "x": st.x + dx, "y": st.y + dy, "vx": ovx, "vy": ovy, "heading": oyaw}
             else:
                 rvx, rvy = ovx - evx, ovy - evy
-                d = {"presence": 1.0, "x": lon, "y": -(-dx * s + dy * c), "vx": rvx * c + rvy * s,
-                     "vy": -(-rvx * s + rvy * c), "heading": -_wrap(oyaw - yaw)}
+                d = {"presence": 1.0, "x": lon, "y": dx * s - dy * c, "vx": rvx * c + rvy * s,
+                     "vy": rvx * s - rvy * c, "heading": -_wrap(oyaw - yaw)}
             if self.lane_vars:
                 lane = r[tc.VAR_LANE_ID]
                 pos = r[tc.VAR_LANEPOSITION]
                 d.update(long_off=pos, lat_off=-r[tc.VAR_LANEPOSITION_LAT],
                          ang_off=-_wrap(oyaw - self.geometry.angle(lane, pos)) if lane else 0.0)
-            rows.append(self._row(d))
+            flat += self._row(d)
+            rows += 1
         obs = np.zeros(self.shape, dtype=np.float32)
-        obs[:len(rows)] = rows
+        obs[:rows] = np.array(flat, dtype=np.float32).reshape(rows, -1)
         if not reading.lane:  # off every lane: the lane-relative values are unknown (SUMO's nan): 0
             np.nan_to_num(obs, copy=False, nan=0.0)
-        if self.normalize:
-            m = len(rows)
-            for j, lo, k in self._norm:
-                obs[:m, j] = (obs[:m, j] - lo) * k - 1.0
-            if self.clip:
-                for j, _, _ in self._norm:
-                    np.clip(obs[:m, j], -1.0, 1.0, out=obs[:m, j])
         if self.shuffled:
             self.np_random().shuffle(obs[1:])
         return obs
 
     def _row(self, d: dict[str, float]) -> list[float]:
+        """One vehicle's features, normalised (lmap onto [-1, 1]) and clipped as configured."""
         out = []
+        norm = self._norm_of
         for f in self.features:
             if f == "cos_h":
-                out.append(math.cos(d["heading"]))
+                v = math.cos(d["heading"])
             elif f == "sin_h":
-                out.append(math.sin(d["heading"]))
+                v = math.sin(d["heading"])
             else:
-                out.append(d[f])
+                v = d[f]
+            n = norm.get(f)
+            if n is not None:
+                v = (v - n[0]) * n[1] - 1.0
+                if self.clip:
+                    v = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+            out.append(v)
         return out

@@ -81,7 +81,7 @@ class TopView:
                 width = v.getWidth(vid)
             except Exception:  # noqa: BLE001 - gone since the subscription's step
                 continue
-            boxes.append(to_view(_box(px, py, yaw_from_sumo_angle(r[tc.VAR_ANGLE]), r[tc.VAR_LENGTH], width, True)))
+            boxes.append(to_view(_box(px, py, yaw_from_sumo_angle(r[tc.VAR_ANGLE]), v.getLength(vid), width, True)))
             colors.append((0.78, 0.78, 0.0))
         params = agent.vehicle
         boxes.append(to_view(_box(ox, oy, yaw, params.length, params.width, False)))

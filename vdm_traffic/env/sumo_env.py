@@ -227,7 +227,7 @@ class SumoEnv(gym.Env):
         return {
             "collision_reward": float(status.end_reason == "collision"),
             "right_lane_reward": lane_from_left / max(n - 1, 1),
-            "high_speed_reward": float(np.clip(lmap(forward_speed, self.config["reward_speed_range"], (0.0, 1.0)), 0, 1)),
+            "high_speed_reward": min(max(lmap(forward_speed, self.config["reward_speed_range"], (0.0, 1.0)), 0.0), 1.0),
             "lane_change_reward": float(lane_change),
             "on_road_reward": float(self.on_road()),
         }
