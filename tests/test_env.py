@@ -50,7 +50,7 @@ def straight_road(folder: Path, vehicles: str, length: float = 1500.0, lanes: in
         """, f"""\
         <edge id="ab" from="a" to="b" numLanes="{lanes}" speed="{speed}" width="4"/>
         """)
-    (folder / "routes.rou.xml").write_text(textwrap.dedent(f"""\
+    (folder / "routes.rou.xml").write_text(textwrap.dedent("""\
         <routes>
             <vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="6.0" sigma="0" speedDev="0"/>
             <vType id="car" sigma="0" speedDev="0" maxSpeed="25"/>

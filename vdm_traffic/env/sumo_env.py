@@ -4,7 +4,6 @@ dynamic ego as the agent, in highway-env's conventions (docs/env.md)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -15,6 +14,7 @@ from gymnasium import spaces
 from vdm_traffic.env.action import action_type
 from vdm_traffic.env.config import ConfigError, resolve_config
 from vdm_traffic.env.observation import KinematicsObservation
+from vdm_traffic.env.rewards import reward, rewards
 from vdm_traffic.errors import InputError
 from vdm_traffic.scenario import Scenario, load_scenario
 from vdm_traffic.sumo.adapter import SumoError
@@ -23,8 +23,30 @@ TRUNCATING = ("arrived",)  # ego end reasons that truncate; every other one (col
 _LIBSUMO_OWNER: list[int] = []  # id of the env that holds this process's libsumo (one SUMO per process)
 
 
-def lmap(v: float, x: tuple[float, float], y: tuple[float, float]) -> float:
-    return y[0] + (v - x[0]) * (y[1] - y[0]) / (x[1] - x[0])
+def prepare_scenario(scenario: str | Path | Scenario, config: dict[str, Any]) -> tuple[Scenario, float, int]:
+    """The scenario for the env (its first ego only, the step of simulation_frequency, SUMO's warnings
+    as configured), SUMO's step and the SUMO steps per action; ConfigError on what does not fit."""
+    try:
+        scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    except InputError as err:
+        raise ConfigError(f"scenario: {err}") from None
+    if scn.spec.driver.mode != "dynamic":
+        raise ConfigError(f"scenario: {scn.path}: [driver] mode must be 'dynamic' for the env, got {scn.spec.driver.mode!r}")
+    sumo_spec = scn.spec.sumo
+    step = sumo_spec.step_length
+    f_sim = config["simulation_frequency"]
+    if f_sim is not None:
+        step = 1.0 / f_sim
+        if not 0 < step <= 1.0:
+            raise ConfigError(f"config['simulation_frequency'] must be >= 1 Hz, got {f_sim!r}")
+    frames = round(1.0 / (config["policy_frequency"] * step))
+    if frames < 1 or abs(frames * step * config["policy_frequency"] - 1.0) > 1e-6:
+        raise ConfigError(f"config['policy_frequency'] = {config['policy_frequency']:g} Hz: SUMO's step "
+                          f"({step:g} s) must divide its period")
+    extra = list(sumo_spec.extra_args) + ([] if config["sumo_warnings"] else ["--no-warnings", "true"])
+    spec = scn.spec.model_copy(update={"sumo": sumo_spec.model_copy(update={"step_length": step,
+                                                                         "extra_args": extra})})
+    return dataclasses.replace(scn, spec=spec, egos=scn.egos[:1]), step, frames  # only the agent is the plug-in's
 
 
 class SumoEnv(gym.Env):
@@ -41,27 +63,8 @@ class SumoEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.config = resolve_config(config)
-        try:
-            scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        except InputError as err:
-            raise ConfigError(f"scenario: {err}") from None
-        if scn.spec.driver.mode != "dynamic":
-            raise ConfigError(f"scenario: {scn.path}: [driver] mode must be 'dynamic' for the env, got {scn.spec.driver.mode!r}")
-        sumo_spec = scn.spec.sumo
-        step = sumo_spec.step_length
-        f_sim = self.config["simulation_frequency"]
-        if f_sim is not None:
-            step = 1.0 / f_sim
-            if not 0 < step <= 1.0:
-                raise ConfigError(f"config['simulation_frequency'] must be >= 1 Hz, got {f_sim!r}")
-        frames = round(1.0 / (self.config["policy_frequency"] * step))
-        if frames < 1 or abs(frames * step * self.config["policy_frequency"] - 1.0) > 1e-6:
-            raise ConfigError(f"config['policy_frequency'] = {self.config['policy_frequency']:g} Hz: SUMO's step "
-                              f"({step:g} s) must divide its period")
-        extra = list(sumo_spec.extra_args) + ([] if self.config["sumo_warnings"] else ["--no-warnings", "true"])
-        spec = scn.spec.model_copy(update={"sumo": sumo_spec.model_copy(update={"step_length": step,
-                                                                             "extra_args": extra})})
-        self.scenario = dataclasses.replace(scn, spec=spec, egos=scn.egos[:1])  # only the agent is the plug-in's
+        self.scenario, step, frames = prepare_scenario(scenario, self.config)
+        scn = self.scenario
         self.ego = scn.egos[0].spec.id
         self.ego_length = scn.egos[0].vehicle.length
         self.dt, self.frames = step, frames
@@ -121,7 +124,7 @@ class SumoEnv(gym.Env):
         self._last_reading = self.agent.reading
         self._lane_index = self._last_reading.lane_index
         self._obs = self._observe()
-        return self._obs, self._info(None, self._rewards(None))
+        return self._obs, self._info(None, rewards(self, None))
 
     def step(self, action):
         if self._done:
@@ -145,16 +148,16 @@ class SumoEnv(gym.Env):
         active = status.phase == "active"
         if active:
             self._obs = self._observe()
-        rewards = self._rewards(prepared)
-        reward = self._reward(rewards)
-        offroad = not rewards["on_road_reward"]
+        rewarded = rewards(self, prepared)
+        value = reward(self.config, rewarded)
+        offroad = not rewarded["on_road_reward"]
         terminated = (not active and status.end_reason not in TRUNCATING) or (self.config["offroad_terminal"] and offroad)
         truncated = not terminated and (not active or sumo.time >= self.t_end - 1e-9)
         self._done = terminated or truncated
         self._lane_index = self._reading().lane_index
         if self.render_mode == "human":
             self.render()
-        return self._obs, reward, terminated, truncated, self._info(action, rewards)
+        return self._obs, value, terminated, truncated, self._info(action, rewarded)
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -192,52 +195,6 @@ class SumoEnv(gym.Env):
         r = self._reading()
         distance = self._vehicle.getDistance(self.ego) - self.distance0
         return self.observation_type.observe(snap, r, self._lanes_here(), distance)
-
-    def on_road(self) -> bool:
-        """highway-env's `on_road`: the ego (front bumper) within the road's outer lane edges."""
-        r = self._reading()
-        if not r.lane:
-            return False
-        if r.lane.startswith(":"):
-            return True  # junction-internal lanes: each its own edge, no outer edges to check
-        half = self._half_widths.get(r.lane)
-        if half is None:
-            half = self._half_widths[r.lane] = 0.5 * float(self._sumo._sim.lane.getWidth(r.lane))
-        n = self._sumo.edge_lane_count(r.edge)
-        return not ((r.lane_index == 0 and r.lateral_offset < -half) or
-                    (r.lane_index == n - 1 and r.lateral_offset > half))
-
-    def _rewards(self, prepared: Any) -> dict[str, float]:
-        """highway-env's HighwayEnv._rewards (+ lane_change_reward as in its merge-v0)."""
-        status = self.agent.status
-        r = self._reading()
-        st = self.agent.now().state
-        n = self._lanes_here()
-        lane_from_left = n - 1 - max(r.lane_index, 0) if r.lane else 0
-        rel = 0.0
-        if r.lane and not math.isnan(r.lane_pos):
-            rel = st.yaw - self.observation_type.geometry.angle(r.lane, r.lane_pos)
-        forward_speed = st.vx * math.cos(rel) - st.vy * math.sin(rel)
-        if prepared is None:
-            lane_change = False
-        elif self.config["action"]["type"] == "DiscreteMetaAction":
-            lane_change = self.action_type.lane_change(prepared)
-        else:
-            lane_change = r.lane_index != self._lane_index
-        return {
-            "collision_reward": float(status.end_reason == "collision"),
-            "right_lane_reward": lane_from_left / max(n - 1, 1),
-            "high_speed_reward": min(max(lmap(forward_speed, self.config["reward_speed_range"], (0.0, 1.0)), 0.0), 1.0),
-            "lane_change_reward": float(lane_change),
-            "on_road_reward": float(self.on_road()),
-        }
-
-    def _reward(self, rewards: dict[str, float]) -> float:
-        cfg = self.config
-        reward = sum(cfg.get(name, 0.0) * value for name, value in rewards.items() if name != "on_road_reward")
-        if cfg["normalize_reward"]:
-            reward = lmap(reward, (cfg["collision_reward"], cfg["high_speed_reward"] + cfg["right_lane_reward"]), (0.0, 1.0))
-        return float(reward * rewards["on_road_reward"])
 
     def _info(self, action: Any, rewards: dict[str, float]) -> dict[str, Any]:
         snap = self.agent.now()
