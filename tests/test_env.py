@@ -4,6 +4,7 @@ every test that creates an env runs it in its own subprocess)."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import textwrap
@@ -395,3 +396,22 @@ def test_render_rgb_array():
     res = run(RENDER, HIGHWAY)
     assert res["shape"] == [100, 300, 3] and res["dtype"] == "uint8"
     assert res["ego"] > 50 and res["traffic"] > 50
+
+
+# -- docs/env.md -------------------------------------------------------------------------------------
+
+DOC_EXAMPLES = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "env.md").read_text(), re.S)
+
+
+@pytest.mark.parametrize("index", range(len(DOC_EXAMPLES)))
+def test_docs_env_example_runs(tmp_path, index):
+    code = DOC_EXAMPLES[index]
+    if "stable_baselines3" in code:
+        pytest.importorskip("stable_baselines3")
+    (tmp_path / "sumo_scenarios").symlink_to(ROOT / "sumo_scenarios")  # the examples' relative paths
+    script = tmp_path / "example.py"  # a file: AsyncVectorEnv's spawned workers import the main module
+    script.write_text(code)
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip(), "an example prints what it shows"
