@@ -90,7 +90,7 @@ class SumoEnv(gym.Env):
                 raise RuntimeError("libsumo runs one SUMO per process and another SumoEnv holds it: close it "
                                    "first, or use one process per env (gymnasium.vector.AsyncVectorEnv)")
             _LIBSUMO_OWNER[:] = [id(self)]
-        sumo_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
+        sumo_seed = int(seed) % 2**31 if seed is not None else int(self.np_random.integers(0, 2**31 - 1))  # SUMO: int32
         scn = self.scenario
         scn = dataclasses.replace(scn, spec=scn.spec.model_copy(
             update={"sumo": scn.spec.sumo.model_copy(update={"seed": sumo_seed})}))
