@@ -315,7 +315,9 @@ def test_discrete_meta_actions(tmp_path):
     assert targets[16] == 25.0 and targets[17] == 25.0
     assert speeds[21] == pytest.approx(25.0, abs=0.7) and targets[22] == 30.0
     assert speeds[28] == pytest.approx(30.0, abs=1.0)
-    assert lanes[32] == 2 and lanes[37] == 3 and lanes[-1] == 3  # the rightmost lane, no further
+    # two more LANE_RIGHTs: lane 2, then 3 (each change takes ~3-4 s at 30 m/s: the driver keeps its lateral
+    # acceleration <= 1.5 m/s^2), and a third asks for a lane that is not there: still 3
+    assert 2 in lanes[30:37] and lanes[-1] == 3 and max(lanes) == 3
 
 
 CONTINUOUS = """

@@ -174,14 +174,18 @@ class DynamicEgo(_Agent):
             return "arrived"
         self.road = self.road_conditions.road(self.grade, r.edge)
         cmd = self.command
+        # a commanded change is binding like a route's need (the driver's discretionary hygiene,
+        # e.g. no return to the lane just left within 30 s, is the commander's business then)
         seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
-                                                wish_strategic=False)
+                                                wish_strategic=bool(cmd.lane_change))
         p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
                  self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width)
         self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
         self.v_curve = p.v_curve if math.isfinite(p.v_curve) else math.nan
         if cmd is not None:
-            self.v_target = min(self.v_target, cmd.max_speed)
+            # towards a lower cap at the comfortable curve deceleration, not in one step (a step target
+            # makes the jerk-limited speed loop overshoot)
+            self.v_target = min(self.v_target, max(cmd.max_speed, self.state.vx - self.cfg.curve_decel * self.dt))
             if cmd.lane_change and p.memory.lane_change is not None:
                 self.command = cmd._replace(lane_change=0)  # started: once
         return None
