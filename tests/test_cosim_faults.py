@@ -43,6 +43,8 @@ def test_ego_removed_by_sumo_is_not_an_arrival(tmp_path, mode):
     ego = summary["egos"]["ego"]
     assert ego["end_reason"] == "removed"
     assert {"event": "removed", "t": ego["end_time"], "vehicle": "ego"} in summary["events"]
+    others = [e for e in summary["events"] if e["event"] == "removed" and e["vehicle"] != "ego"]
+    assert others and all(e["reason"].startswith("waited too long") for e in others)  # background vehicles too
     assert trajectory(tmp_path / "out", "ego")["t"][-1] < ego["end_time"]
 
 

@@ -138,6 +138,17 @@ _EMERGENCY_RE = re.compile(
     rf" with decel=(?P<decel>{_NUM})\b.*?\btime=(?P<time>{_NUM})")
 
 
+_TELEPORT_RE = re.compile(r"Teleporting vehicle '(?P<vehicle>[^']*)'; (?P<reason>[^,]*), lane='(?P<lane>[^']*)', "
+                          rf"time=(?P<time>{_NUM})")
+
+
+def parse_teleports(log_text: str) -> list[dict]:
+    """SUMO's "Teleporting vehicle" warnings (with --time-to-teleport.remove they are removals), in log order."""
+    return [{"vehicle": m["vehicle"], "reason": m["reason"], "lane": m["lane"], "t": float(m["time"])}
+            for line in log_text.splitlines() if "Teleporting vehicle" in line
+            for m in [_TELEPORT_RE.search(line)] if m]
+
+
 def parse_emergency_brakings(log_text: str) -> list[EmergencyBraking]:
     """The emergency-braking warnings in a SUMO log, in log order; every other line is ignored."""
     out = []

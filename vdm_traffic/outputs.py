@@ -9,7 +9,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from vdm_traffic._version import __version__
-from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings
+from vdm_traffic.metrics import ego_metrics, finite, metrics_row, parse_emergency_brakings, parse_teleports
 from vdm_traffic.recording import rows_of, table_columns, write_fcd, write_json, write_table
 
 
@@ -24,6 +24,7 @@ class Recorded(Protocol):
     driver: Any  # DriverConfig
     sumo_version: str | None
     steps: int
+    teleports_remove: bool  # SUMO runs with --time-to-teleport.remove
 
 
 def run_summary(plugin: Recorded, failure: str | None = None, sumo_log: Path | None = None,
@@ -31,12 +32,17 @@ def run_summary(plugin: Recorded, failure: str | None = None, sumo_log: Path | N
     """The per-ego part of summary.json (end reasons, times, the full metric set) and the events."""
     cols = columns if columns is not None else table_columns(plugin.recorder.table())
     emergency = None
+    events = list(plugin.events)
     if sumo_log is not None and sumo_log.is_file():
-        emergency = parse_emergency_brakings(sumo_log.read_text(errors="replace"))
-    egos = {vid: ego_entry(vid, a.status, a.vehicle.name, a.collisions, cols, plugin.dt, plugin.events, emergency)
+        text = sumo_log.read_text(errors="replace")
+        emergency = parse_emergency_brakings(text)
+        if plugin.teleports_remove:  # SUMO lists such a removal among the arrivals: only its log tells
+            events += [{"event": "removed", **e} for e in parse_teleports(text) if e["vehicle"] not in plugin.agents]
+            events.sort(key=lambda e: e["t"])
+    egos = {vid: ego_entry(vid, a.status, a.vehicle.name, a.collisions, cols, plugin.dt, events, emergency)
             for vid, a in plugin.agents.items()}
     return {"mode": plugin.driver.mode, "versions": versions(plugin.sumo_version), "step_length": plugin.dt,
-            "steps": plugin.steps, "failure": failure, "egos": egos, "events": plugin.events}
+            "steps": plugin.steps, "failure": failure, "egos": egos, "events": events}
 
 
 def ego_entry(vid: str, status: Any, vehicle: str, collisions: list, cols: dict[str, np.ndarray], dt: float,

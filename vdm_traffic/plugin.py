@@ -67,6 +67,7 @@ class DynamicVehicles(StepListener):
         self.sumo = traci_api if isinstance(traci_api, Sumo) else Sumo(traci_api)
         self.dt = self.sumo.step_length()
         self.sumo_version = self.sumo.version()
+        self.teleports_remove = self.sumo.option("time-to-teleport.remove") in ("true", "1")
         self.driver = driver or DriverConfig()
         self.road = road or RoadConditions.of({}, {}, 0.5, 0.35, self.dt)
         self.dynamic = self.driver.mode == "dynamic"
