@@ -160,12 +160,7 @@ class SumoSession(SumoNetwork):
     # -- lifecycle -----------------------------------------------------------------------
     def close(self) -> None:
         """Remove the listeners added here (libsumo keeps them across runs in one process), close SUMO if owned."""
-        for listener_id in self._listeners:
-            try:
-                self._sim.removeStepListener(listener_id)
-            except Exception:  # noqa: BLE001 - a dead connection has none left
-                pass
-        self._listeners.clear()
+        self._remove_listeners()
         if self._open:
             self._open = False
             try:
@@ -177,16 +172,19 @@ class SumoSession(SumoNetwork):
             except Exception:  # noqa: BLE001 - closing a crashed SUMO must not mask the real error
                 pass
 
-    def reload(self, args: Sequence[str]) -> None:
-        """Restart this SUMO with new command-line arguments (without the binary) in the same process
-        (TraCI `load`): the listeners added here are removed, a pending moveToXY is consumed first
-        (libsumo 1.28 crashes on a load with one pending), per-run state and network caches are reset."""
+    def _remove_listeners(self) -> None:
         for listener_id in self._listeners:
             try:
                 self._sim.removeStepListener(listener_id)
             except Exception:  # noqa: BLE001 - a dead connection has none left
                 pass
         self._listeners.clear()
+
+    def reload(self, args: Sequence[str]) -> None:
+        """Restart this SUMO with new command-line arguments (without the binary) in the same process
+        (TraCI `load`): the listeners added here are removed, a pending moveToXY is consumed first
+        (libsumo 1.28 crashes on a load with one pending), per-run state and network caches are reset."""
+        self._remove_listeners()
         try:
             if self._move_pending:
                 self._sim.simulationStep()
