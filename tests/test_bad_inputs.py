@@ -72,8 +72,8 @@ SCENARIO_CASES: dict[str, tuple[str, str]] = {
     "seed float": (_sumo(CONFIG_SCN, "seed = 1.5"), "sumo.seed"),
     "seed bool": (_sumo(CONFIG_SCN, "seed = true"), "sumo.seed"),
     # extra_args: outputs, saves, randomness, what the scenario sets
-    "tripinfo output": (_sumo(CONFIG_SCN, 'extra_args = ["--tripinfo-output", "/tmp/x.xml"]'), "'--tripinfo-output' makes SUMO read or write a file"),
-    "tripinfo output =": (_sumo(CONFIG_SCN, 'extra_args = ["--tripinfo-output=/tmp/x.xml"]'), "makes SUMO read or write a file"),
+    "tripinfo output": (_sumo(CONFIG_SCN, 'extra_args = ["--tripinfo-output", "/srv/elsewhere/x.xml"]'), "'--tripinfo-output' makes SUMO read or write a file"),
+    "tripinfo output =": (_sumo(CONFIG_SCN, 'extra_args = ["--tripinfo-output=/srv/elsewhere/x.xml"]'), "makes SUMO read or write a file"),
     "tripinfo synonym": (_sumo(CONFIG_SCN, 'extra_args = ["--tripinfo", "x.xml"]'), "makes SUMO read or write a file"),
     "fcd output": (_sumo(CONFIG_SCN, 'extra_args = ["--fcd-output", "x.xml"]'), "set by the scenario: use output.fcd"),
     "summary output": (_sumo(CONFIG_SCN, 'extra_args = ["--summary-output", "x.xml"]'), "makes SUMO read or write a file"),
@@ -102,7 +102,7 @@ SCENARIO_CASES: dict[str, tuple[str, str]] = {
     "no step log": (_sumo(CONFIG_SCN, 'extra_args = ["--no-step-log"]'), "set by vdm-traffic itself"),
     "remote port": (_sumo(CONFIG_SCN, 'extra_args = ["--remote-port", "8813"]'), "'--remote-port' is not allowed"),
     "load state": (_sumo(CONFIG_SCN, 'extra_args = ["--load-state", "s.xml"]'), "'--load-state'"),
-    "output prefix": (_sumo(CONFIG_SCN, 'extra_args = ["--output-prefix", "/tmp/"]'), "'--output-prefix'"),
+    "output prefix": (_sumo(CONFIG_SCN, 'extra_args = ["--output-prefix", "/srv/elsewhere/"]'), "'--output-prefix'"),
     "dangling value": (_sumo(CONFIG_SCN, 'extra_args = ["5"]'), "'5' is a value without an option"),
     "missing value": (_sumo(CONFIG_SCN, 'extra_args = ["--time-to-teleport"]'), "'--time-to-teleport' needs a value"),
     "extra_args not list": (_sumo(CONFIG_SCN, 'extra_args = "--random"'), "sumo.extra_args"),
@@ -163,12 +163,12 @@ CONFIG_CASES: dict[str, tuple[str, str]] = {
     "begin abc": ('<begin value="abc"/>', "<begin value='abc'>: expected a time in seconds"),
     "begin nan": ('<begin value="nan"/>', "must be a finite time"),
     "begin negative": ('<begin value="-100"/>', "must be a finite time"),
-    "tripinfo in config": ('<tripinfo-output value="/tmp/t.xml"/>', "<tripinfo-output>: "),
+    "tripinfo in config": ('<tripinfo-output value="/srv/elsewhere/t.xml"/>', "<tripinfo-output>: "),
     "save config in config": ('<save-configuration value="x.cfg"/>', "<save-configuration>"),
     "random in config": ('<random value="true"/>', "changes the random numbers"),
     "unknown option in config": ('<no-such-thing value="1"/>', "SUMO has no option 'no-such-thing'"),
     "log in config": ('<log value="x.log"/>', "'log' is set by the scenario: use output.sumo_log"),
-    "output prefix in config": ('<output-prefix value="/tmp/"/>', "<output-prefix>"),
+    "output prefix in config": ('<output-prefix value="/srv/elsewhere/"/>', "<output-prefix>"),
     "two nets": (None, "net-file names 2 files"),
     "broken xml": (None, "not a valid SUMO config: XML error at line"),
 }
@@ -235,7 +235,7 @@ def test_bad_sumocfg(tmp_path, case):
 
 
 ADDITIONAL_CASES = {
-    "edgeData file": ('<additional><edgeData id="d" file="/tmp/ed.xml"/></additional>', "<edgeData file=...>"),
+    "edgeData file": ('<additional><edgeData id="d" file="/srv/elsewhere/ed.xml"/></additional>', "<edgeData file=...>"),
     "detector file": ('<additional><e1Detector id="d" lane="hw_in_0" pos="5" freq="60" file="d.xml"/></additional>',
                       "<e1Detector file=...>"),
     "timed event dest": ('<additional><timedEvent type="SaveTLSStates" dest="tls.xml"/></additional>', "dest=...>"),
@@ -332,7 +332,7 @@ MATRIX_CASES = {
     "seed dup": (f'scenarios = ["{RB}"]\nseeds = [1, 1]\n', "seeds: duplicate value 1; give each value once"),
     "override inf": (f'scenarios = ["{RB}"]\n[overrides]\nmass = [1500.0, inf]\n', "overrides.mass.1: must be a finite"),
     "override out of range": (f'scenarios = ["{RB}"]\n[overrides]\ninertia_z = [1e-12]\n', "inertia_z = 1e-12 is outside"),
-    "fields extra_args output": (f'scenarios = ["{RB}"]\n[fields]\n"sumo.extra_args" = [["--tripinfo-output", "/tmp/t"]]\n',
+    "fields extra_args output": (f'scenarios = ["{RB}"]\n[fields]\n"sumo.extra_args" = [["--tripinfo-output", "/srv/elsewhere/t"]]\n',
                                  "'--tripinfo-output' makes SUMO read or write a file"),
     "fields step length": (f'scenarios = ["{RB}"]\n[fields]\n"sumo.step_length" = [0.0004]\n', "sumo.step_length"),
     "fields duration inf": (f'scenarios = ["{RB}"]\n[fields]\n"sumo.duration" = [inf]\n', "must be a finite number"),
