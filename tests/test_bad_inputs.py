@@ -375,14 +375,10 @@ def test_sumo_precheck_refuses_with_sumos_message(tmp_path, case):
 
 
 @pytest.mark.sumo
-def test_precheck_accepts_the_shipped_scenarios_quickly():
-    import time
-
+def test_precheck_accepts_the_shipped_scenarios():
+    """(Its cost, 0.09-0.14 s per scenario, is measured and documented, not asserted: no timed tests.)"""
     for name in ("highway_merge", "roundabout"):
-        scn = load_scenario(SHIPPED / name / "scenario.toml")
-        t0 = time.perf_counter()
-        check_with_sumo(scn)
-        assert time.perf_counter() - t0 < 5.0
+        check_with_sumo(load_scenario(SHIPPED / name / "scenario.toml"))  # raises InputError if refused
 
 
 @pytest.mark.sumo

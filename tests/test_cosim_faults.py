@@ -283,3 +283,19 @@ print(r.ok, r.failed)
     rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
     failed = [r for r in rows if r["status"] == "failed"]
     assert len(rows) == 2 and len(failed) == 1 and "No space left on device" in failed[0]["reason"]
+
+
+def test_progress_reaches_the_end_when_every_ego_ended_early(tmp_path):
+    code = """
+import sys
+from pathlib import Path
+from vdm_traffic.scenario import load_scenario
+from vdm_traffic.simulation import Simulation
+seen = []
+r = Simulation(load_scenario(sys.argv[1], duration=200.0), Path(sys.argv[2]), progress=lambda d, t: seen.append((d, t))).run()
+print(r.summary["egos"]["ego"]["end_reason"], seen[-2][0] < 200.0, seen[-1] == (200.0, 200.0))
+"""
+    proc = subprocess.run([sys.executable, "-c", code, str(SHIPPED / "roundabout" / "scenario.toml"), str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["arrived", "True", "True"]  # ended before the duration, the bar still completes

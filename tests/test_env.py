@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from cosim_helpers import ROOT
-from sumo_nets import _netconvert
+from sumo_nets import EGO_TYPE, _netconvert, _scenario
 
 pytest.importorskip("gymnasium")
 pytestmark = pytest.mark.sumo
@@ -51,29 +51,15 @@ def straight_road(folder: Path, vehicles: str, length: float = 1500.0, lanes: in
         """, f"""\
         <edge id="ab" from="a" to="b" numLanes="{lanes}" speed="{speed}" width="4"/>
         """)
-    (folder / "routes.rou.xml").write_text(textwrap.dedent("""\
-        <routes>
-            <vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="6.0" sigma="0" speedDev="0"/>
-            <vType id="car" sigma="0" speedDev="0" maxSpeed="25"/>
-            <vType id="slow" sigma="0" speedDev="0" maxSpeed="20"/>
-            <route id="r" edges="ab"/>
-        """) + textwrap.indent(textwrap.dedent(vehicles), "    ") + textwrap.dedent(f"""\
-            <vehicle id="ego" type="ego_type" route="r" depart="{ego_depart}" departPos="{ego_depart_pos}"
-                     departLane="{ego_lane}" departSpeed="{ego_speed}"/>
-        </routes>
-        """))
-    toml = folder / "scenario.toml"
-    toml.write_text(textwrap.dedent(f"""\
-        [sumo]
-        net = "net.net.xml"
-        routes = ["routes.rou.xml"]
-        duration = {duration}
-        seed = 1
-
-        [[ego]]
-        id = "ego"
-        """))
-    return toml
+    return _scenario(folder, "\n".join([
+        EGO_TYPE,
+        '<vType id="car" sigma="0" speedDev="0" maxSpeed="25"/>',
+        '<vType id="slow" sigma="0" speedDev="0" maxSpeed="20"/>',
+        '<route id="r" edges="ab"/>',
+        textwrap.dedent(vehicles),
+        f'<vehicle id="ego" type="ego_type" route="r" depart="{ego_depart}" departPos="{ego_depart_pos}" '
+        f'departLane="{ego_lane}" departSpeed="{ego_speed}"/>',
+    ]) + "\n", duration)
 
 
 # -- config ------------------------------------------------------------------------------------

@@ -102,21 +102,21 @@ class DynamicVehicles(StepListener):
                 if agent.reading is not None:
                     self.recorder.add(agent.row(self.sumo, t))
             except (SumoError, ArithmeticError, ValueError) as err:
-                self._end(agent.id, f"error: {one_line(err)}", t, remove=True)
+                self.end_vehicle(agent.id, f"error: {one_line(err)}", t, remove=True)
                 continue
             if reason is not None:
-                self._end(agent.id, reason, t, remove=reason == "arrived")
+                self.end_vehicle(agent.id, reason, t, remove=reason == "arrived")
             elif not self.hold:
                 driving.append(agent)
         if self.dynamic and len(driving) >= BATCH_MIN_EGOS:
             for vid, err in act_batch(driving, self.sumo, t, self._stacked):
-                self._end(vid, f"error: {one_line(err)}", t, remove=True)
+                self.end_vehicle(vid, f"error: {one_line(err)}", t, remove=True)
             return
         for agent in driving:
             try:
                 agent.act(self.sumo, t)
             except (SumoError, ArithmeticError, ValueError) as err:
-                self._end(agent.id, f"error: {one_line(err)}", t, remove=True)
+                self.end_vehicle(agent.id, f"error: {one_line(err)}", t, remove=True)
 
     # -- the user's handles ------------------------------------------------------------------
     def add(self, vid: str, vehicle: VehicleLike = "midsize-sedan") -> None:
@@ -193,11 +193,12 @@ class DynamicVehicles(StepListener):
         except KeyError:
             raise ValueError(f"vehicle {vid!r} is not handled by the plug-in") from None
 
-    def _active(self, vid: str) -> bool:
+    def is_active(self, vid: str) -> bool:
         agent = self.agents.get(vid)
         return agent is not None and agent.status.phase == "active"
 
-    def _end(self, vid: str, reason: str, t: float, remove: bool = False) -> None:
+    def end_vehicle(self, vid: str, reason: str, t: float, remove: bool = False) -> None:
+        """End `vid`'s run with `reason` (and remove it from SUMO)."""
         if remove:
             self.sumo.remove(vid)
         self.agents[vid].end(reason, t)
@@ -213,16 +214,16 @@ def handle_events(plugin: "DynamicVehicles", ev: StepEvents, t: float) -> None:
         event = {"t": t, "collider": c.collider, "victim": c.victim, "type": c.kind, "lane": c.lane}
         plugin.events.append({"event": "collision", **event})
         for vid in (c.collider, c.victim):
-            if plugin._active(vid):
+            if plugin.is_active(vid):
                 plugin.agents[vid].collisions.append(event)
-                plugin._end(vid, "collision", t, remove=True)
+                plugin.end_vehicle(vid, "collision", t, remove=True)
     for vid in ev.teleported:
         plugin.events.append({"event": "teleport", "t": t, "vehicle": vid})
-        if plugin._active(vid):
-            plugin._end(vid, "teleported", t, remove=True)
+        if plugin.is_active(vid):
+            plugin.end_vehicle(vid, "teleported", t, remove=True)
     for vid in ev.arrived:  # SUMO also lists vehicles it removed (--time-to-teleport.remove): not on the last edge
-        if plugin._active(vid):
+        if plugin.is_active(vid):
             arrived = plugin.agents[vid].on_last_edge()
             if not arrived:
                 plugin.events.append({"event": "removed", "t": t, "vehicle": vid})
-            plugin._end(vid, "arrived" if arrived else "removed", t)
+            plugin.end_vehicle(vid, "arrived" if arrived else "removed", t)
