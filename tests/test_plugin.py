@@ -232,3 +232,15 @@ def test_commands_change_lane_once_and_cap_the_speed(tmp_path):
     assert lanes[0] == 0 and lanes[-1] == 1  # changed to the left lane...
     assert sum(a != b for a, b in zip(lanes, lanes[1:])) == 1  # ...once, and stayed there
     assert max(res["speeds"][100:]) <= 12.3  # 10 s later the cap holds
+
+
+def test_a_vehicle_is_a_preset_a_parameter_file_or_parameters(tmp_path):
+    from vdm_traffic.plugin import vehicle_params
+    from vdm_traffic.vehicle.params import load_preset, names_a_file
+
+    f = tmp_path / "van.toml"
+    f.write_text((ROOT / "vdm_traffic" / "vehicle" / "presets" / "suv.toml").read_text())
+    suv = load_preset("suv")
+    assert vehicle_params("suv") == suv and vehicle_params(suv) is suv
+    assert vehicle_params(f) == vehicle_params(str(f)) == suv  # a Path or a *.toml string: a file
+    assert names_a_file("dir/van") and not names_a_file("midsize-sedan")

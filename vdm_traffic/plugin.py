@@ -34,7 +34,7 @@ from vdm_traffic.errors import one_line
 from vdm_traffic.outputs import write_run_files
 from vdm_traffic.recording import Recorder
 from vdm_traffic.sumo.adapter import StepEvents, StepListener, Sumo, SumoError
-from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset
+from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset, names_a_file
 from vdm_traffic.vehicle.state import Controls
 
 BATCH_MIN_EGOS = 80  # dynamic egos from which one numpy batch beats per-ego float kernels (agents.act_batch)
@@ -42,9 +42,10 @@ VehicleLike = Union[str, Path, VehicleParams]  # a preset name, a parameter file
 
 
 def vehicle_params(vehicle: VehicleLike) -> VehicleParams:
+    """The parameters of a VehicleParams, a parameter file or a preset name."""
     if isinstance(vehicle, VehicleParams):
         return vehicle
-    if isinstance(vehicle, Path) or str(vehicle).endswith(".toml"):
+    if names_a_file(vehicle):
         return load_params(Path(vehicle))
     return load_preset(str(vehicle))
 

@@ -8,7 +8,6 @@ import functools
 import hashlib
 import itertools
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -151,7 +150,7 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
     """Read and check a matrix file and every run it makes (each resolved scenario is loaded).
     Raises InputError (one line) on any problem; writes nothing."""
     from vdm_traffic.driver.driver import DriverConfig
-    from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset
+    from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset, names_a_file
 
     path = Path(path)
     source = str(path)
@@ -171,7 +170,7 @@ def load_matrix(path: str | Path) -> tuple[MatrixSpec, list[RunSpec]]:
         scenarios.append((s, str(p)))
     vehicles = []
     for v in spec.vehicles:
-        if v.endswith(".toml") or "/" in v or os.sep in v:
+        if names_a_file(v):
             p = (base / v).resolve()
             if not p.is_file():
                 raise InputError(f"{source}: vehicles: parameter file {v!r} not found ({p})")

@@ -6,6 +6,8 @@ because that is how torque curves are published; the model converts to rad/s).
 
 from __future__ import annotations
 
+import os
+
 import math
 from vdm_traffic._toml import tomllib
 from importlib import resources
@@ -266,6 +268,12 @@ def with_overrides(params: VehicleParams, overrides: Mapping[str, Any], source: 
     data = params.model_dump(exclude_none=True)
     data.update(overrides)
     return _validated(data, source)
+
+
+def names_a_file(vehicle: str | Path) -> bool:
+    """A vehicle given by name: a parameter file (a path or *.toml), else a preset name."""
+    text = str(vehicle)
+    return isinstance(vehicle, Path) or text.endswith(".toml") or "/" in text or os.sep in text
 
 
 def resolve_vehicle(preset: str | None = None, params_file: str | Path | None = None) -> VehicleParams:
