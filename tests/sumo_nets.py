@@ -81,3 +81,26 @@ def priority_crossing(folder: Path) -> Path:
         <vehicle id="ego" type="ego_type" depart="0" departSpeed="13.89"><route edges="wc ce"/></vehicle>
         <vehicle id="minor" type="car" depart="0" departSpeed="13.89"><route edges="sc cn"/></vehicle>
         """, 60.0)
+
+
+def stop_and_go_leader(folder: Path) -> Path:
+    """A 1.2 km single-lane road at 16.7 m/s; a leader stops three times for 5 s (SUMO stops) and the
+    ego (SUMO's default passenger decel 4.5 m/s^2, no dawdling) follows it 1.5 s behind: stop-and-go."""
+    folder.mkdir(parents=True, exist_ok=True)
+    _netconvert(folder, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="1200" y="0"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="1" speed="16.7"/>
+        """)
+    return _scenario(folder, f"""\
+        <vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="4.5" sigma="0" speedDev="0"/>
+        {CAR_TYPE}
+        <vehicle id="lead" type="car" depart="0" departSpeed="max">
+            <route edges="ab"/>
+            <stop lane="ab_0" endPos="250" duration="5"/>
+            <stop lane="ab_0" endPos="450" duration="5"/>
+            <stop lane="ab_0" endPos="650" duration="5"/>
+        </vehicle>
+        <vehicle id="ego" type="ego_type" depart="1.5" departSpeed="max"><route edges="ab"/></vehicle>
+        """, 90.0)

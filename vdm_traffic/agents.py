@@ -147,6 +147,7 @@ class DynamicEgo(_Agent):
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
         self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
+        self.follow_then = math.nan  # m/s: SUMO's followSpeed for the ego at the last step's state (planner.follow_target)
         self.handover: Handover | None = None
         self.command: Command | None = None  # None: SUMO decides lanes and speed
         self._step_start: tuple | None = None  # (state, forces, controls, memory) before the last act
@@ -188,8 +189,12 @@ class DynamicEgo(_Agent):
         # e.g. no return to the lane just left within 30 s, is the commander's business then)
         seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
                                                 wish_strategic=bool(cmd.lane_change))
+        follow_now = (sumo.follow_speed(self.id, self.state.vx, r.gap, r.leader_speed, r.leader) if r.leader
+                      else math.nan)
         p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
-                 self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean)
+                 self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean,
+                 (self.follow_then, follow_now))
+        self.follow_then = follow_now
         self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
         self.v_curve = p.v_curve if math.isfinite(p.v_curve) else math.nan
         if cmd is not None:

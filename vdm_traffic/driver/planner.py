@@ -88,15 +88,51 @@ def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float
     return v_wanted
 
 
+def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: float, follow_now: float,
+                  accel: float, decel: float, dt: float,
+                  mean_accel: float | None = None) -> tuple[float, bool] | None:
+    """The speed to reach one step from now behind the leader, from SUMO's car-following model asked
+    for the present state (`follow_now`: followSpeed at the ego's speed now, the gap now and the
+    leader's speed now), and whether that is at SUMO's acceleration or deceleration bound (a rate
+    from the present speed); None where the leader did not bind SUMO's last wish.
+
+    Why: SUMO's wish `v_wanted` is one step old (computed from speed `v_then`, the gap then). A
+    vehicle following it one step late brakes one step longer than SUMO's own vehicle would, lands
+    below SUMO's plan, is asked to accelerate, closes in, is asked to brake: stop-and-go at SUMO's
+    bounds, a pedal switch each time. Asking the same model for the present state takes the step
+    of delay out of that loop. The leader bound the wish if it lies between followSpeed then
+    (`follow_then`, at most v_then + a dt) and that less Krauss' dawdle (up to sigma a dt; `accel`
+    and `mean_accel` give sigma a = 2 (mean_accel - accel)). Other limits (lights, junctions, speed
+    limits) keep the one-step-old reading (next_target_speed). At SUMO's acceleration bound the rate
+    is its dawdled mean. Inside the bounds the safe speed carries the leader's own speed jitter (its
+    dawdling), which the planner's intention filter takes out as it does from SUMO's wish."""
+    if not (math.isfinite(follow_then) and math.isfinite(follow_now)):
+        return None
+    dawdle = 2.0 * (mean_accel - accel) * dt if mean_accel is not None else 0.0
+    tol = 1e-3
+    floor = max(v_then - decel * dt, 0.0)  # SUMO never asks for a negative speed
+    if not (follow_then - dawdle - tol <= v_wanted <= follow_then + tol or
+            (follow_then < floor and v_wanted <= floor + tol)):
+        return None
+    if follow_now >= v_now + accel * dt - tol:
+        return v_now + (mean_accel if mean_accel is not None else accel) * dt, True
+    if follow_now <= v_now - decel * dt + tol:
+        return (follow_now if follow_now > 0.0 else 0.0), True
+    return follow_now, False
+
+
 def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
          memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float,
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
-         vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None) -> Plan:
+         vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None,
+         follow: tuple[float, float] = (math.nan, math.nan)) -> Plan:
     """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
 
     The speed to reach is SUMO's (next_target_speed), capped by the path's speed profile read
     at the front bumper's position at the end of the step, on the path it was built for; the
-    cap never brakes harder than the vType's decel (SUMO itself may)."""
+    cap never brakes harder than the vType's decel (SUMO itself may). `follow`: SUMO's followSpeed
+    for the ego behind its leader at the state of the last step and now (nan: no leader; see
+    follow_target)."""
     decel = min(cfg.curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt)
@@ -106,6 +142,10 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     band = 1e-3  # as in next_target_speed: SUMO at its acceleration or deceleration bound gives a rate
     at_bound = not (speed_in_last_step - cf_decel * dt + band < reading.v_desired
                     < speed_in_last_step + cf_accel * dt - band)
+    v_follow = follow_target(reading.v_desired, speed_in_last_step, state.vx, follow[0], follow[1], cf_accel,
+                             cf_decel, dt, cf_accel_mean)
+    if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now
+        v_sumo, at_bound = v_follow
     v_sumo = intent = _intention(v_sumo, memory, cfg, dt, at_bound)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt

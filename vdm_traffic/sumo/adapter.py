@@ -156,6 +156,7 @@ class SumoSession(SumoNetwork):
         self._seen_collisions: set[tuple[str, str]] = set()
         self._listeners: list[int] = []
         self._move_pending = False  # a moveToXY since the last step
+        self._leader_decel: dict[str, float] = {}  # m/s^2, a leader's vType decel (follow_speed)
         self._open = owned
 
     # -- lifecycle -----------------------------------------------------------------------
@@ -194,6 +195,7 @@ class SumoSession(SumoNetwork):
             raise SumoError(f"SUMO did not load: {err}") from None
         self._move_pending = False
         self._seen_collisions.clear()
+        self._leader_decel.clear()
         SumoNetwork.__init__(self, self._sim)
 
     def __enter__(self) -> "SumoSession":
@@ -358,6 +360,19 @@ class Sumo(SumoSession):
         """(accel, decel, sigma) of the vehicle's car-following model: m/s^2 (both > 0), and its
         imperfection (Krauss' dawdling, 0..1)."""
         return float(self._v.getAccel(veh)), float(self._v.getDecel(veh)), float(self._v.getImperfection(veh))
+
+    def follow_speed(self, veh: str, speed: float, gap: float, leader_speed: float, leader: str) -> float:
+        """The speed [m/s] the vehicle's car-following model wants next step behind `leader` at `gap` m
+        (bumper to bumper, minGap excluded, as getLeader gives it) when it drives at `speed`: SUMO's
+        followSpeed (Krauss: the safe speed, at most speed + accel dt), without dawdling. The leader's
+        decel is read once per leader."""
+        decel = self._leader_decel.get(leader)
+        try:
+            if decel is None:
+                decel = self._leader_decel[leader] = float(self._v.getDecel(leader))
+            return float(self._v.getFollowSpeed(veh, speed, gap, leader_speed, decel, leader))
+        except self._error as err:
+            raise SumoError(f"cannot read the follow speed of {veh!r} behind {leader!r}: {err}") from None
 
     def best_lanes(self, veh: str) -> dict[str, BestLane]:
         """SUMO's view of the lanes of the vehicle's current edge for its route (2.8 us: not per step)."""

@@ -1,0 +1,88 @@
+"""Following a leader without SUMO's one step of delay (planner.follow_target): the logic, that
+SUMO's followSpeed asked for the present state is the wish SUMO computes in the next step (the
+premise), and stop-and-go behind a leader end to end on real libsumo."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim_helpers import trajectory
+from sumo_nets import stop_and_go_leader
+from test_cosim_comfort import switches
+from vdm_traffic import Simulation
+from vdm_traffic.driver.planner import follow_target
+
+DT, ACC, DEC = 0.1, 2.6, 4.5
+
+
+def test_a_leader_that_bound_the_wish_is_asked_for_now():
+    # SUMO's wish 9.8 was the follow speed then: the follow speed now (9.6) is the target
+    assert follow_target(9.8, 10.0, 9.9, 9.8, 9.6, ACC, DEC, DT) == (9.6, False)
+    # the wish far below the follow speed then: another limit bound it (a light, a junction)
+    assert follow_target(9.5, 10.0, 9.9, 9.8, 9.6, ACC, DEC, DT) is None
+    # no leader then or now
+    assert follow_target(9.8, 10.0, 9.9, math.nan, 9.6, ACC, DEC, DT) is None
+    assert follow_target(9.8, 10.0, 9.9, 9.8, math.nan, ACC, DEC, DT) is None
+
+
+def test_dawdling_below_the_follow_speed_still_counts_as_the_leader():
+    sigma = 0.5
+    acc, mean = (1.0 - sigma) * ACC, (1.0 - 0.5 * sigma) * ACC  # as agents.DynamicEgo.start sets them
+    dawdled = 9.8 - 0.9 * sigma * ACC * DT  # Krauss lowers the wish by up to sigma accel dt
+    assert follow_target(dawdled, 10.0, 9.9, 9.8, 9.6, acc, DEC, DT, mean) == (9.6, False)
+    assert follow_target(9.8 - 1.1 * sigma * ACC * DT, 10.0, 9.9, 9.8, 9.6, acc, DEC, DT, mean) is None
+
+
+def test_at_the_bounds_the_follow_speed_is_a_rate():
+    # accelerating as hard as SUMO allows: at the dawdled mean rate from the present speed
+    acc, mean = 0.8 * ACC, 0.9 * ACC  # sigma 0.2
+    v, ok = follow_target(10.25, 10.0, 9.9, 10.26, 9.9 + ACC * DT, acc, DEC, DT, mean)
+    assert ok and v == pytest.approx(9.9 + 0.9 * ACC * DT)
+    # braking at least at the vType's decel: the follow speed now, never below zero
+    assert follow_target(9.55, 10.0, 9.9, 9.3, 9.3, ACC, DEC, DT) == (9.3, True)
+    assert follow_target(0.0, 0.3, 0.2, -0.5, -0.4, ACC, DEC, DT) == (0.0, True)
+
+
+@pytest.mark.sumo
+def test_follow_speed_now_is_the_wish_sumo_computes_next_step(tmp_path):
+    """The premise of follow_target: with no dawdling, SUMO's wish read after step k+1 equals the
+    follow speed asked after step k wherever the leader binds, and never exceeds it."""
+    scenario = stop_and_go_leader(tmp_path / "net")
+    asked, wish = [], []
+    with Simulation(scenario) as sim:
+        while sim.step():
+            agent = sim.plugin.agents.get("ego")
+            if agent is None or agent.status.phase != "active" or agent.reading is None:
+                continue
+            wish.append(agent.reading.v_desired)
+            asked.append(agent.follow_then)  # computed in this step's plan, at the state of this step
+    asked, wish = np.array(asked[:-1]), np.array(wish[1:])
+    both = np.isfinite(asked)
+    assert both.sum() > 300  # the ego follows the leader for most of the run
+    assert np.all(wish[both] <= asked[both] + 1e-6)
+    equal = np.abs(wish[both] - asked[both]) < 1e-6
+    assert equal.mean() > 0.5  # the leader binds for most of the run: there it is exactly the next wish
+
+
+@pytest.mark.sumo
+def test_stop_and_go_behind_a_leader_is_comfortable_and_safe(tmp_path):
+    scenario = stop_and_go_leader(tmp_path / "net")
+    out = tmp_path / "out"
+    with Simulation(scenario, out_dir=out) as sim:
+        sim.run()
+    summary = sim.result.summary
+    ego = summary["egos"]["ego"]
+    assert ego["collisions"] == 0 and ego["teleports"] == 0
+    c = trajectory(out, "ego")
+    minutes = (c["t"][-1] - c["t"][0]) / 60.0
+    stopped = np.count_nonzero(c["vx"] < 0.1) * DT
+    assert stopped >= 2.0  # the leader's stops made the ego stop too (stop-and-go, not a free run)
+    # following SUMO's one-step-old wish: 25.8 switches per minute and jerk rms 7.1 m/s^3 here; now 4.1
+    # and 5.4 (three stops from 16.7 m/s at 4.5 m/s^2 in a minute: harsher than the shipped scenarios)
+    assert switches(c["throttle"], c["brake"]) / minutes <= 10.0
+    jerk = np.diff(c["ax"]) / DT
+    assert float(np.sqrt(np.mean(jerk * jerk))) <= 6.0
+    assert np.nanmin(c["gap"]) > 0.0  # never inside SUMO's minGap of the leader
