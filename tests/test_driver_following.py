@@ -86,3 +86,28 @@ def test_stop_and_go_behind_a_leader_is_comfortable_and_safe(tmp_path):
     jerk = np.diff(c["ax"]) / DT
     assert float(np.sqrt(np.mean(jerk * jerk))) <= 6.0
     assert np.nanmin(c["gap"]) > 0.0  # never inside SUMO's minGap of the leader
+
+
+def test_an_acceleration_lands_on_the_speed_limit_without_overshoot():
+    """Accelerating at 2.5 m/s^2 towards 15 m/s with the acceleration falling at most at 10 m/s^3:
+    the landing target keeps the overshoot below 0.02 m/s (a^2 / (2 j) = 0.31 m/s without it)."""
+    from vdm_traffic.driver.planner import land_on
+    jerk, dt, top = 10.0, 0.01, 15.0
+    for landing in (False, True):
+        v, a = 10.0, 2.5
+        peak = v
+        for _ in range(1000):
+            target = v + 2.5 * dt if v + 2.5 * dt < top else top  # SUMO's wish: its bound up to the limit
+            if landing:
+                target = land_on(target, top, v, a, 0.0, jerk, dt)
+            wanted = (target - v) / dt
+            a = min(max(wanted, a - jerk * dt), a + jerk * dt)  # the jerk limit
+            v += a * dt
+            peak = max(peak, v)
+        overshoot = peak - top
+        if landing:
+            assert overshoot < 0.02
+        else:
+            assert overshoot == pytest.approx(2.5 ** 2 / (2 * jerk), rel=0.15)
+    assert land_on(12.0, 15.0, 12.0, 2.5, 0.25, jerk, 0.1) == 12.0  # not accelerating: untouched
+    assert land_on(15.3, 15.0, 15.2, 1.0, 0.25, jerk, 0.1) == 15.3  # above the limit: untouched

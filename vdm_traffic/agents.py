@@ -166,6 +166,7 @@ class DynamicEgo(_Agent):
         # acceleration, the ego answering one step late)
         sigma = min(max(sigma, 0.0), 0.9)
         self.cf_accel, self.cf_accel_mean = accel * (1.0 - sigma), accel * (1.0 - 0.5 * sigma)
+        self.speed_factor, self.max_speed = sumo.speed_limits(self.id)
         self.forces = derivatives(self.state, self.controls, self.mp, self.road_conditions.road(self.grade, r.edge))[1]
         self.delay_line = delay_line_for(self.cfg)
         sumo.publish_speed(self.id, r.speed, 0.0)
@@ -191,9 +192,10 @@ class DynamicEgo(_Agent):
                                                 wish_strategic=bool(cmd.lane_change))
         follow_now = (sumo.follow_speed(self.id, self.state.vx, r.gap, r.leader_speed, r.leader) if r.leader
                       else math.nan)
+        allowed = min(sumo.lane_max_speed(r.lane) * self.speed_factor, self.max_speed) if r.lane else math.inf
         p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
                  self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean,
-                 (self.follow_then, follow_now))
+                 (self.follow_then, follow_now), allowed)
         self.follow_then = follow_now
         self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
         self.v_curve = p.v_curve if math.isfinite(p.v_curve) else math.nan

@@ -121,18 +121,35 @@ def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: flo
     return follow_now, False
 
 
+def land_on(v_target: float, v_top: float, v: float, accel: float, lag: float, jerk: float, dt: float) -> float:
+    """The target one step ahead [m/s], accelerating at `accel` [m/s^2] towards the speed limit
+    `v_top`, so that the acceleration ends at the limit with at most `jerk` [m/s^3] through a
+    first-order lag `lag` [s] (the demand low-pass): a <= sqrt(2 jerk (v_top - v - accel lag)).
+
+    Why: SUMO accelerates up to the limit and stops there within a step; a vehicle whose
+    acceleration falls at a limited jerk, behind a lag, overshoots the limit by a^2 / (2 jerk) +
+    a lag (0.3 m/s from 2.5 m/s^2 at 10 m/s^3) and then brakes (a brake pulse after each
+    acceleration in Hamburg, the roundabout, Ingolstadt)."""
+    if not v_target > v or not v_top > v:
+        return v_target
+    room = v_top - v - (accel * lag if accel > 0.0 else 0.0)
+    v_land = v + math.sqrt(2.0 * jerk * room) * dt if room > 0.0 else v
+    return v_land if v_land < v_target else v_target
+
+
 def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
          memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float,
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
          vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None,
-         follow: tuple[float, float] = (math.nan, math.nan)) -> Plan:
+         follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf) -> Plan:
     """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
 
     The speed to reach is SUMO's (next_target_speed), capped by the path's speed profile read
     at the front bumper's position at the end of the step, on the path it was built for; the
     cap never brakes harder than the vType's decel (SUMO itself may). `follow`: SUMO's followSpeed
     for the ego behind its leader at the state of the last step and now (nan: no leader; see
-    follow_target)."""
+    follow_target). `allowed_speed`: the speed SUMO lets the ego drive on its lane, m/s (lane limit x
+    speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on)."""
     decel = min(cfg.curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt)
@@ -168,6 +185,9 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     if curve_limited != memory.curve_limited or intent != memory.v_intent:  # one copy per step, not two
         memory = memory._replace(curve_limited=curve_limited, v_intent=intent)
     v_target = v_curve if curve_limited else v_sumo
+    if cfg.longitudinal.max_jerk is not None:
+        v_target = land_on(v_target, allowed_speed, state.vx, memory.accel_ff, cfg.accel_filter_time,
+                           cfg.longitudinal.max_jerk, dt)
     if memory.lane_change is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,

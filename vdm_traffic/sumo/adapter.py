@@ -361,6 +361,13 @@ class Sumo(SumoSession):
         imperfection (Krauss' dawdling, 0..1)."""
         return float(self._v.getAccel(veh)), float(self._v.getDecel(veh)), float(self._v.getImperfection(veh))
 
+    def speed_limits(self, veh: str) -> tuple[float, float]:
+        """(speed factor, vType maxSpeed m/s): SUMO lets the vehicle drive min(lane limit x factor, maxSpeed)."""
+        try:
+            return float(self._v.getSpeedFactor(veh)), float(self._v.getMaxSpeed(veh))
+        except self._error as err:
+            raise SumoError(f"cannot read the speed limits of {veh!r}: {err}") from None
+
     def follow_speed(self, veh: str, speed: float, gap: float, leader_speed: float, leader: str) -> float:
         """The speed [m/s] the vehicle's car-following model wants next step behind `leader` at `gap` m
         (bumper to bumper, minGap excluded, as getLeader gives it) when it drives at `speed`: SUMO's
