@@ -43,6 +43,7 @@ STEP = 1.0  # m, node spacing of the reference path
 KERNELS = tuple(round(200.0 / 1.19 ** k, 1) for k in range(26))  # 200 m ... 2.6 m
 RAMP = 0.2  # the second (ramp) kernel, as a share of the first: curvature rises linearly, no steps
 MARGIN = 0.05  # m kept from the corridor's edge after the final clip
+ARC_CHORDS = (30.0, 45.0)  # m: chords up to the first are taken as arcs of the road, from the second on as drawn
 REFINE_CUTOFF = 40.0  # m: the smoothing spline over the kernel line removes ripples shorter than this
 
 
@@ -103,12 +104,12 @@ class _Levels:
         return out
 
 
-def smooth_offsets(cx: np.ndarray, cy: np.ndarray, e: np.ndarray, h: float = STEP, i_car: int = 0,
+def smooth_offsets(cx: np.ndarray, cy: np.ndarray, lo: np.ndarray, hi: np.ndarray, h: float = STEP, i_car: int = 0,
                    d_car: float = 0.0, blend: float = 60.0, longest: float = KERNELS[0]) -> tuple[np.ndarray, np.ndarray]:
     """Offsets d (m, + = left) of the centreline nodes (cx, cy) (spacing h) and the smoothed segment
     headings: each node's heading is the centreline heading averaged over the longest kernel of
-    KERNELS (none longer than `longest`) whose line stays within |d| <= e (from node i_car on, where
-    the line starts from d_car)."""
+    KERNELS (none longer than `longest`) whose line stays within lo <= d <= hi (from node i_car on,
+    where the line starts from d_car)."""
     n = len(cx)
     psi = unwrap(np.arctan2(np.diff(cy), np.diff(cx)))  # per segment
     if n < 3:
@@ -118,17 +119,27 @@ def smooth_offsets(cx: np.ndarray, cy: np.ndarray, e: np.ndarray, h: float = STE
     first = next((j for j, k in enumerate(KERNELS) if k <= longest), last)
     level = np.full(n - 1, first, int)
     i_car = min(max(i_car, 0), n - 2)
-    bound = np.maximum(np.asarray(e, float) - MARGIN, 0.0)
+    # the kernels bring the line back towards (cx, cy) only: where that centreline (the drawing's arcs)
+    # leaves the corridor, the side it leaves on is checked against half the corridor, the spline holds it
+    half = 0.5 * (hi - lo)
+    up, down = np.maximum(np.maximum(hi, 0.5 * half), 1e-3), np.maximum(np.maximum(-lo, 0.5 * half), 1e-3)
     step = math.log(KERNELS[0] / KERNELS[1])
+    worst_before = math.inf
     for _ in range(len(KERNELS)):
         d = np.concatenate([[0.0], np.cumsum((levels.pick(level) - psi) * h)])
         d -= _median(d[i_car:])  # the integration constant: on the centreline away from corners
-        excess = np.abs(d[1:]) / np.maximum(bound[1:], 1e-3)
+        excess = np.where(d[1:] > 0.0, d[1:] / up[1:], -d[1:] / down[1:])
         viol = excess > 1.0
         viol[:max(i_car - 2, 0)] = False  # behind the ego: not driven any more
         viol &= level < last
         if not viol.any():
             break
+        # no progress: the offset there comes from kernels farther back (a long curve's entry sets
+        # its offset), the spline's holds take the rest
+        worst = float(excess[viol].max())
+        if worst > worst_before - 1e-4:
+            break
+        worst_before = worst
         raise_to = np.zeros(n - 1, int)
         for j in _distinct(level[viol]):
             half = int(KERNELS[j] * (1.0 + RAMP) / h / 2) + 1
@@ -145,18 +156,18 @@ def smooth_offsets(cx: np.ndarray, cy: np.ndarray, e: np.ndarray, h: float = STE
     u = np.clip((np.arange(n) - i_car) * h / max(blend, h), 0.0, 1.0)
     w = 1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
     d = d + (d_car - d[i_car]) * w
-    return np.clip(d, -bound, bound), head
+    return np.clip(d, lo, hi), head
 
 
-def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d0: np.ndarray, bound: np.ndarray,
-                   i_car: int, cutoff: float = REFINE_CUTOFF, passes: int = 8) -> np.ndarray:
+def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d0: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray, i_car: int, cutoff: float = REFINE_CUTOFF, passes: int = 8) -> np.ndarray:
     """The offsets d near d0 whose line p = c + d n (n the normals at normal_heading) changes its
     curvature least: minimise |D3 c + D3 (d n)|^2 + w |d - d0|^2, D3 the third difference (the rate
     of curvature: zero on arcs and straights, so no line is pushed outward in a long curve, as a
     curvature penalty would), w = (2 pi h / cutoff)^6: a smoothing spline of the kernel line
     (Reinsch 1967) that removes ripples shorter than `cutoff` m (a coarse drawing's vertex spacing,
     the kernels' seams) and keeps longer shapes. Nodes up to the ego (i_car) keep their offsets;
-    |d| <= bound by holding, per run of nodes outside the corridor, the one farthest out at its
+    lo <= d <= hi by holding, per run of nodes outside the corridor, the one farthest out at its
     edge and solving again (a few passes). Banded (half bandwidth 3): one Cholesky solve per pass."""
     coef = (-1.0, 3.0, -3.0, 1.0)
     n, order = len(cx), len(coef) - 1
@@ -193,7 +204,7 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
     for _ in range(passes):
         ab[order] = diag0 + w
         d = solveh_banded(ab, rhs0 + w * target, check_finite=False)
-        excess = np.abs(d) - bound
+        excess = np.maximum(d - hi, lo - d)
         excess[:max(i_car, 0) + 1] = 0.0
         out = excess > 1e-6
         if not out.any():
@@ -203,8 +214,8 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
         edges = np.flatnonzero(np.diff(np.concatenate([[0], out.astype(np.int8), [0]])))
         for a, b in zip(edges[::2], edges[1::2]):
             j = a + int(np.argmax(excess[a:b]))
-            w[j], target[j] = fixed, math.copysign(bound[j], d[j])
-    return np.clip(d, -bound, bound)
+            w[j], target[j] = fixed, hi[j] if d[j] > hi[j] else lo[j]
+    return np.clip(d, lo, hi)
 
 
 class DrivePath(LanePath):
@@ -289,17 +300,67 @@ def drive_path(raw: LanePath, corridor: Sequence[float], s_from: float = 0.0, s_
     h = float(s_nodes[1] - s_nodes[0])
     starts = np.asarray(raw.lane_starts)
     lane_idx = np.clip(np.searchsorted(starts, s_nodes, side="right") - 1, 0, len(starts) - 1)
-    e = np.maximum(np.asarray(corridor, float)[lane_idx], 0.0)
+    bound = np.maximum(np.asarray(corridor, float)[lane_idx] - MARGIN, 0.0)
     i_car = int(round(((s_from if s_car is None else s_car) - s_from) / h))
-    d, head = smooth_offsets(cx, cy, e, h, i_car, d_car, blend, longest)
+    # the line is found about the drawing's arcs (q from the chords, along their normals); the
+    # corridor stays the drawn lane's: |q + d| <= bound
+    q, q_head = drawn_arcs(raw, s_nodes)
+    cx, cy = cx - q * np.sin(q_head), cy + q * np.cos(q_head)
+    lo, hi = -bound - q, bound - q
+    d, head = smooth_offsets(cx, cy, lo, hi, h, i_car, d_car - q[min(max(i_car, 0), len(q) - 1)], blend, longest)
     node_head = np.concatenate([head[:1], 0.5 * (head[1:] + head[:-1]), head[-1:]])
-    d = refine_offsets(cx, cy, node_head, d, np.maximum(e - MARGIN, 0.0), i_car)
+    d = refine_offsets(cx, cy, node_head, d, lo, hi, i_car)
     x, y = cx - d * np.sin(node_head), cy + d * np.cos(node_head)
+    d = d + q  # offsets from the drawn centreline
     if previous is not None:
         x, y, d = _continued(previous, s_nodes + shift, (x, y, d), i_car, blend / h)
     path = DrivePath(raw.lanes, raw.lane_starts, s_from, h, x, y, d)
     path.edges = raw.edges
     return path
+
+
+def drawn_arcs(raw: LanePath, s_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The drawing's arcs at s_nodes: offset q (m, + = left) of the road the polyline samples from its
+    chord, along the chord's normal, and that chord's heading (rad).
+
+    A curve drawn with a vertex every L m has its vertices on the road and its chords inside it by
+    up to the sagitta L^2 kappa / 8 (150 m drawn every 25 m: 0.52 m, most of a 0.675 m corridor):
+    the kernels and the spline pulled to the chords see a ripple of period L. Each vertex's
+    circumcircle through its neighbours has kappa_j = 2 sin(theta_j) / |v_(j+1) - v_(j-1)| (theta_j
+    the turn at v_j); a chord between two vertices turning the same way lies on the circle of the
+    smaller |kappa| through its ends, q = -sign(kappa) (sqrt(R^2 - a^2) - sqrt(R^2 - L^2/4)), a the
+    distance from the chord's middle. Otherwise (a lone corner, a zigzag, the path's ends) q = 0:
+    a polyline corner between straights stays a corner, cut by the kernels as before. The arcs turn
+    by at most each vertex's turn (asin(kappa L / 2) at either end of a chord of that circle)."""
+    x, y, s = np.asarray(raw.xs), np.asarray(raw.ys), np.asarray(raw.s)
+    seg = np.clip(np.searchsorted(s, s_nodes, side="right") - 1, 0, len(s) - 2)
+    heading = np.arctan2(np.diff(y), np.diff(x))
+    if len(s) < 4:
+        return np.zeros(len(s_nodes)), heading[seg]
+    turn = np.remainder(np.diff(heading) + math.pi, 2.0 * math.pi) - math.pi
+    span = np.maximum(np.hypot(x[2:] - x[:-2], y[2:] - y[:-2]), 1e-9)
+    kv = np.concatenate([[0.0], 2.0 * np.sin(turn) / span, [0.0]])  # per vertex, 1/m
+    chord = np.diff(s)
+    same = kv[:-1] * kv[1:] > 0.0  # per chord: both ends turn the same way
+    inner = np.concatenate([[False], same[:-1] & same[1:], [False]])  # per vertex: inside a curve
+    edge = np.concatenate([[False], same[:-1] ^ same[1:], [False]])  # a curve's first or last vertex
+    # at a curve's first vertex the straight before turns nothing: the chord after it turns all of
+    # theta, asin(kappa L / 2) = theta (for the chord next to an inner vertex; a curve of two vertices
+    # keeps the circumcircle, the smaller guess)
+    ends = (np.abs(kv), np.abs(kv))
+    one_sided = 2.0 * np.abs(np.sin(np.concatenate([[0.0], turn, [0.0]])))
+    k_a = np.where(edge[:-1] & inner[1:], one_sided[:-1] / chord, ends[0][:-1])
+    k_b = np.where(edge[1:] & inner[:-1], one_sided[1:] / chord, ends[1][1:])
+    k_seg = np.where(same, np.minimum(k_a, k_b), 0.0)
+    k_seg = np.minimum(k_seg, 1.999 / chord)  # (a chord is never longer than the circle's diameter)
+    k, half = k_seg[seg], 0.5 * chord[seg]
+    a = s_nodes - s[seg] - half
+    sagitta = k * np.maximum(half * half - a * a, 0.0) / (
+        np.sqrt(np.maximum(1.0 - (k * a) ** 2, 0.0)) + np.sqrt(1.0 - (k * half) ** 2))
+    # chords longer than ARC_CHORDS[0] fade back to the drawing (at ARC_CHORDS[1] and beyond: a
+    # shape the kernels and the spline resolve, and a sagitta of metres)
+    u = np.clip((ARC_CHORDS[1] - chord[seg]) / (ARC_CHORDS[1] - ARC_CHORDS[0]), 0.0, 1.0)
+    return -np.sign(kv[seg]) * same[seg] * u * u * (3.0 - 2.0 * u) * sagitta, heading[seg]
 
 
 def _continued(previous: DrivePath, s_old: np.ndarray, new: tuple[np.ndarray, ...], i_car: int,
