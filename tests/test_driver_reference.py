@@ -13,7 +13,7 @@ import pytest
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 from vdm_traffic.driver.path import LanePath
 from vdm_traffic.driver.planner import _intention, lane_change_length, lookahead
-from vdm_traffic.driver.reference import drive_path
+from vdm_traffic.driver.reference import REFINE_CUTOFF, drawn_arcs, drive_path
 from vdm_traffic.driver.speed_profile import braking_profile, comfortable_lateral_accel, curve_speed
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
@@ -23,6 +23,8 @@ E = (3.2 - 1.85) / 2  # corridor half-width of a 3.2 m lane for a 1.85 m car
 
 
 def _arc(radius, arc, spacing, lead=150.0):
+    """Straight `lead` m, a left arc of `radius` and length `arc` with a vertex every `spacing` m (or
+    just less) from (0, 0), straight `lead` m on."""
     n = max(int(math.ceil(arc / spacing)), 1)
     pts = [(-lead, 0.0), (0.0, 0.0)]
     pts += [(radius * math.sin(a / radius), radius - radius * math.cos(a / radius))
@@ -41,18 +43,55 @@ def test_a_curve_has_the_road_curvature_at_any_vertex_spacing():
         s = np.asarray(p.s)
         middle = (s > 150.0 + 0.3 * arc) & (s < 150.0 + 0.7 * arc)
         means.append(float(np.mean(p.kappa[middle])))
-        assert np.max(np.abs(p.kappa[middle] * radius - 1.0)) <= 0.45  # seams between kernel lengths ripple
+        assert np.max(np.abs(p.kappa[middle] * radius - 1.0)) <= 0.10
         assert np.max(np.abs(p.offsets)) <= E
-    assert np.all(np.abs(np.array(means) * radius - 1.0) <= 0.10)
+    assert np.all(np.abs(np.array(means) * radius - 1.0) <= 0.03)
+
+
+# the issue's spacings; a 60 m arc drawn every 25 m has a sagitta of 1.30 m, more than the corridor's 1.25 m
+# (2 x (0.675 - 0.05)): the line may bend by 5 % about 1/R at the vertices to stay inside the lane
+@pytest.mark.parametrize("radius", [60.0, 150.0, 400.0])
+@pytest.mark.parametrize("spacing", [1.0, 2.0, 10.0, 25.0])
+def test_the_same_curve_drawn_at_any_spacing_has_curvature_1_over_r(spacing, radius):
+    arc, lead = 200.0, 150.0
+    longest = 4.0 * math.sqrt(3.0 * radius)  # the planner's 4 s of driving, at about the curve's speed
+    p = drive_path(LanePath(["l"], _arc(radius, arc, spacing, lead), [0.0]), [E], longest=longest)
+    s, kappa = np.asarray(p.s), np.asarray(p.kappa)
+    interior = (s > lead + REFINE_CUTOFF) & (s < lead + arc - REFINE_CUTOFF)  # one cutoff from the arc's ends
+    assert np.max(np.abs(kappa[interior] * radius - 1.0)) <= 0.10
+    assert np.max(np.abs(kappa)) * radius <= 1.10  # nor tighter anywhere (the speed is planned for the peak)
+    assert np.max(np.abs(p.offsets)) <= E
+
+
+def test_the_drawings_arcs_pass_through_its_vertices_and_leave_corners_alone():
+    """Nodes between the vertices of an arc drawn every 25 m lie on the circle (|c - centre| = R); a
+    lone corner between straights and a zigzag get no arc (the drawing is taken as it is)."""
+    radius, lead = 150.0, 150.0
+    raw = LanePath(["l"], _arc(radius, 200.0, 25.0, lead), [0.0])
+    s = np.arange(0.0, raw.length, 1.0)
+    q, heading = drawn_arcs(raw, s)
+    x = np.interp(s, raw.s, raw.xs) - q * np.sin(heading)
+    y = np.interp(s, raw.s, raw.ys) + q * np.cos(heading)
+    on_arc = (s > lead) & (s < lead + 200.0)
+    assert np.hypot(x[on_arc], y[on_arc] - radius) == pytest.approx(radius, abs=1e-6)
+    assert np.all(q[~on_arc] == 0.0)
+    assert np.min(q[on_arc]) == pytest.approx(-radius * (1 - math.cos(12.5 / radius)), rel=2e-3)  # the sagitta
+    t = math.radians(11.0)
+    kink = LanePath(["l"], [(-300.0, 0.0), (0.0, 0.0), (300 * math.cos(t), 300 * math.sin(t))], [0.0])
+    zigzag = LanePath(["l"], [(0.0, 0.0)] + [(2.0 * k, 0.3 * (k % 2)) for k in range(1, 20)] + [(200.0, 0.0)], [0.0])
+    for path in (kink, zigzag):
+        assert np.all(drawn_arcs(path, np.arange(0.0, path.length, 1.0))[0] == 0.0)
 
 
 # r_min: the radius at which the comfort curve allows the issue's speeds (5 deg: 33 m/s at 2.0 m/s^2
 # needs 536 m; 11 deg: 20 m/s at 3.4 m/s^2, 118 m; 17 deg: 14 m/s at 4 m/s^2, 49 m)
-@pytest.mark.parametrize("degrees, r_min", [(3.0, 1200.0), (5.0, 536.0), (11.0, 120.0), (17.0, 55.0)])
-def test_a_polyline_kink_is_cut_inside_the_corridor(degrees, r_min):
+# r_cut: the radius the kink was cut with before the drawing's arcs (issue 8; it must not get tighter)
+@pytest.mark.parametrize("degrees, r_min, r_cut", [(3.0, 1200.0, 1561.0), (5.0, 536.0, 541.0), (11.0, 120.0, 123.0),
+                                                   (17.0, 55.0, 57.5)])
+def test_a_polyline_kink_is_cut_inside_the_corridor(degrees, r_min, r_cut):
     t = math.radians(degrees)
     p = drive_path(LanePath(["l"], [(-300.0, 0.0), (0.0, 0.0), (300 * math.cos(t), 300 * math.sin(t))], [0.0]), [E])
-    assert 1.0 / np.max(np.abs(p.kappa)) >= r_min
+    assert 1.0 / np.max(np.abs(p.kappa)) >= max(r_min, r_cut)
     assert np.max(np.abs(p.offsets)) <= E
     # the path turns by the kink's angle, smoothly (curvature ramps: no step above 25 % of its peak per metre)
     assert p.heading(p.length) - p.heading(0.0) == pytest.approx(t, abs=1e-3)
@@ -121,9 +160,9 @@ def test_quality_measures():
 
 
 def test_a_curve_drawn_coarsely_has_the_curvature_of_the_road():
-    """A 150 m arc drawn with a vertex every 25 m (sagitta 0.52 m, most of the corridor) is driven on
-    a line whose curvature stays within 15 % of 1/150 m over the arc's middle half: the smoothing
-    spline removes the vertex ripple the kernels leave."""
+    """A 150 m arc drawn with a vertex every 26 m (sagitta 0.57 m, most of the corridor) is driven on
+    a line whose curvature stays within 5 % of 1/150 m over the arc's middle half (before the
+    drawing's arcs: 0.86-1.14, the chords' ripple)."""
     radius, spacing = 150.0, 25.0
     n = int(radius * math.pi / 2 / spacing)
     pts = [(-300.0, 0.0)] + [(radius * math.sin(a), radius - radius * math.cos(a))
@@ -131,7 +170,7 @@ def test_a_curve_drawn_coarsely_has_the_curvature_of_the_road():
     p = drive_path(LanePath(["l"], pts, [0.0]), [E], longest=133.0)
     s, kappa = np.asarray(p.s), np.asarray(p.kappa) * radius
     middle = (s > 300.0 + 0.25 * radius * math.pi / 2) & (s < 300.0 + 0.75 * radius * math.pi / 2)
-    assert np.all(np.abs(kappa[middle] - 1.0) <= 0.15)
+    assert np.all(np.abs(kappa[middle] - 1.0) <= 0.05)
     assert np.max(np.abs(p.offsets)) <= E
 
 

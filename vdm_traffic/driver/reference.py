@@ -3,9 +3,11 @@
 SUMO draws lanes as polylines (OSM motorways: a 2-7 degree corner every 20-80 m; netconvert
 junctions: zigzags of 0.5-2 m). Curvature read off such a drawing is the drawing's (theta /
 chord at each vertex), not the road's. The reference path here is the lane centreline ahead,
-resampled every `STEP` m, moved sideways by an offset d_i along the smoothed line's normal:
+resampled every `STEP` m, taken onto the drawing's arcs by q_i along the chord's normal m_i
+(`drawn_arcs`: a curve's chords lie inside the road by their sagitta, its vertices on it), and
+moved sideways by an offset d_i along the smoothed line's normal; the corridor is the drawn lane's:
 
-    p_i = c_i + d_i n_i,   |d_i| <= e_i = (lane width - vehicle width) / 2 - MARGIN
+    p_i = c_i + q_i m_i + d_i n_i,   |q_i + d_i| <= e_i = (lane width - vehicle width) / 2 - MARGIN
 
 How the offsets are found (`smooth_offsets`): the centreline's segment headings psi are
 averaged with a box kernel of length K convolved with a second box of RAMP K (a corner's
@@ -15,11 +17,11 @@ integral d = int (psi_smooth - psi) ds. Each node takes the longest kernel of KE
 than about KERNEL_TIME s of driving) whose line stays inside the corridor; where it leaves the
 corridor the kernel is shortened locally, a few passes. A kink of theta is cut inside the
 corridor with R ~ 8 e / theta^2 (one-sided: the line does not swing to the outside first), a
-curve drawn with a vertex every 1, 2, 10 or 25 m gets the same smoothed curvature (within the
-corridor's freedom; a coarse drawing leaves a ripple of its vertex spacing), and a long curve
-keeps its own curvature. This is the moving-average form of the minimum-curvature line
-(Heilmeier et al. 2020, "Minimum curvature trajectory planning and control for an autonomous
-race car", Vehicle System Dynamics 58(10), solve a QP for it): no solver, ~1 ms for 600 m,
+curve drawn with a vertex every 1, 2, 10 or 25 m gets the same smoothed curvature (within 5 % of
+1/R over its interior, for R 60-400 m), and a long curve keeps its own curvature. This is the
+moving-average form of the minimum-curvature line (Heilmeier et al. 2020, "Minimum curvature
+trajectory planning and control for an autonomous race car", Vehicle System Dynamics 58(10), solve
+a QP for it): no solver, ~1 ms for 600 m,
 and the path is rebuilt every few seconds, never per step. A rebuilt path continues the one
 driven so far (`drive_path`'s `previous`): the same line up to the ego, blended into the new one.
 
@@ -335,32 +337,34 @@ def drawn_arcs(raw: LanePath, s_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarr
     x, y, s = np.asarray(raw.xs), np.asarray(raw.ys), np.asarray(raw.s)
     seg = np.clip(np.searchsorted(s, s_nodes, side="right") - 1, 0, len(s) - 2)
     heading = np.arctan2(np.diff(y), np.diff(x))
+    zero = np.zeros(len(s_nodes))
     if len(s) < 4:
-        return np.zeros(len(s_nodes)), heading[seg]
-    turn = np.remainder(np.diff(heading) + math.pi, 2.0 * math.pi) - math.pi
+        return zero, heading[seg]
+    sin_turn = np.concatenate([[0.0], np.sin(np.diff(heading)), [0.0]])  # per vertex (none at the ends)
     span = np.maximum(np.hypot(x[2:] - x[:-2], y[2:] - y[:-2]), 1e-9)
-    kv = np.concatenate([[0.0], 2.0 * np.sin(turn) / span, [0.0]])  # per vertex, 1/m
-    chord = np.diff(s)
+    kv = 2.0 * sin_turn / np.concatenate([[1.0], span, [1.0]])  # per vertex, 1/m
     same = kv[:-1] * kv[1:] > 0.0  # per chord: both ends turn the same way
+    if not same.any():
+        return zero, heading[seg]
+    chord = np.diff(s)
     inner = np.concatenate([[False], same[:-1] & same[1:], [False]])  # per vertex: inside a curve
     edge = np.concatenate([[False], same[:-1] ^ same[1:], [False]])  # a curve's first or last vertex
-    # at a curve's first vertex the straight before turns nothing: the chord after it turns all of
-    # theta, asin(kappa L / 2) = theta (for the chord next to an inner vertex; a curve of two vertices
-    # keeps the circumcircle, the smaller guess)
-    ends = (np.abs(kv), np.abs(kv))
-    one_sided = 2.0 * np.abs(np.sin(np.concatenate([[0.0], turn, [0.0]])))
-    k_a = np.where(edge[:-1] & inner[1:], one_sided[:-1] / chord, ends[0][:-1])
-    k_b = np.where(edge[1:] & inner[:-1], one_sided[1:] / chord, ends[1][1:])
-    k_seg = np.where(same, np.minimum(k_a, k_b), 0.0)
-    k_seg = np.minimum(k_seg, 1.999 / chord)  # (a chord is never longer than the circle's diameter)
+    # at a curve's first (last) vertex the straight before (after) turns nothing: the chord next to it
+    # turns all of theta, asin(kappa L / 2) = theta (if its other end is inside the curve; a curve of
+    # two vertices keeps the circumcircles, the smaller guess)
+    one_sided = 2.0 * np.abs(sin_turn)
+    k_a = np.where(edge[:-1] & inner[1:], one_sided[:-1] / chord, np.abs(kv[:-1]))
+    k_b = np.where(edge[1:] & inner[:-1], one_sided[1:] / chord, np.abs(kv[1:]))
+    k_seg = np.minimum(np.where(same, np.minimum(k_a, k_b), 0.0), 1.999 / chord)  # (chord < diameter)
+    # chords longer than ARC_CHORDS[0] fade back to the drawing (at ARC_CHORDS[1] and beyond: a shape
+    # the kernels and the spline resolve, with a sagitta of metres)
+    u = np.clip((ARC_CHORDS[1] - chord) / (ARC_CHORDS[1] - ARC_CHORDS[0]), 0.0, 1.0)
+    fade = -np.sign(kv[:-1]) * u * u * (3.0 - 2.0 * u)
     k, half = k_seg[seg], 0.5 * chord[seg]
     a = s_nodes - s[seg] - half
     sagitta = k * np.maximum(half * half - a * a, 0.0) / (
         np.sqrt(np.maximum(1.0 - (k * a) ** 2, 0.0)) + np.sqrt(1.0 - (k * half) ** 2))
-    # chords longer than ARC_CHORDS[0] fade back to the drawing (at ARC_CHORDS[1] and beyond: a
-    # shape the kernels and the spline resolve, and a sagitta of metres)
-    u = np.clip((ARC_CHORDS[1] - chord[seg]) / (ARC_CHORDS[1] - ARC_CHORDS[0]), 0.0, 1.0)
-    return -np.sign(kv[seg]) * same[seg] * u * u * (3.0 - 2.0 * u) * sagitta, heading[seg]
+    return fade[seg] * sagitta, heading[seg]
 
 
 def _continued(previous: DrivePath, s_old: np.ndarray, new: tuple[np.ndarray, ...], i_car: int,
