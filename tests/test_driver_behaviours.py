@@ -1,0 +1,203 @@
+"""End to end on real libsumo: four driver behaviours of issue 8, each on a small net built here
+(tests/behaviour_nets.py): a blocked lane change goes back, a car held at its lane's end creeps
+into the change, a corner seen too late is braked for harder, and Krauss' dawdling is followed as
+SUMO's mean acceleration. The known answers are SUMO's rules and the driver's documented bounds."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import behaviour_nets as b
+from cosim_helpers import run_scenario, trajectory
+from vdm_traffic.driver.driver import DriverConfig
+from vdm_traffic.driver.planner import CREEP_SPEED, CURVE_BRAKE_MAX, next_target_speed
+
+pytestmark = pytest.mark.sumo
+CFG = DriverConfig()
+HALF_WIDTH = 1.85 / 2  # m, the ego's (midsize-sedan)
+EGO_LENGTH = 4.7  # m
+VTYPE_ACCEL, VTYPE_DECEL = 2.6, 6.0  # m/s^2, behaviour_nets.EGO_VTYPE
+
+
+def _summary(out):
+    return json.loads((out / "summary.json").read_text())
+
+
+def _first(indices, what):
+    """The first of `indices` (an iterator), or a failure saying what never happened."""
+    i = next(indices, None)
+    assert i is not None, f"never: {what}"
+    return i
+
+
+def _no_collision(out):
+    s = _summary(out)
+    assert s["egos"]["ego"]["collisions"] == 0 and s["egos"]["ego"]["teleports"] == 0
+    assert not [e for e in s["events"] if e["event"] in ("collision", "teleport")], s["events"]
+
+
+# -- 1. a lane change SUMO reports blocked while the ego is still on its lane goes back -------------
+@pytest.mark.parametrize("fast_pos", [
+    80.0,  # blocked 0.5 s into the change, 0.09 m across
+    65.0,  # 1.1 s, 0.58 m
+    pytest.param(60.0, marks=pytest.mark.xfail(strict=True, reason=(
+        "blocked 1.5 s into the change, 1.15 m across: the return keeps the line's lateral speed and "
+        "overshoots to 1.98 m, SUMO has the ego on a_1 for 1.0 s with the fast car closing in"))),
+])
+def test_a_blocked_lane_change_goes_back_and_is_made_later(tmp_path, fast_pos):
+    out = tmp_path / "out"
+    seen = b.probe(b.blocked_change(tmp_path, fast_pos), out, 25.0, ("fast",))
+    steps = seen["steps"]
+    t = np.array([s[0] for s in steps])
+    lane = [s[1] for s in steps]
+    pos = np.array([s[2] for s in steps])
+    blocked = np.array([s[4] for s in steps])
+    changing = np.array([s[6] for s in steps], bool)
+    target = [s[7] for s in steps]
+    # the change SUMO wants (strategic: a_0 does not lead to b) begins at once, towards a_1
+    start = _first((i for i in range(len(t)) if changing[i] and target[i] == "a_1" and lane[i] == "a_0"),
+                   "a change from a_0 to a_1 began")
+    assert t[start] < 1.0
+    # SUMO then reports it blocked (the fast car within its secure gap) with the ego still on a_0 ...
+    first_blocked = _first((i for i in range(start, len(t)) if blocked[i] & 1), "SUMO reported the change blocked")
+    assert lane[first_blocked] == "a_0"
+    # ... and in that very plan the change goes back: the reference follows a_0 again
+    assert changing[first_blocked] and target[first_blocked] == "a_0"
+    assert all(target[i] == "a_1" for i in range(start, first_blocked))  # not before
+    back = _first((i for i in range(first_blocked, len(t)) if not changing[i]), "the return completed")
+    assert lane[back] == "a_0"
+
+    fast = {round(f[0], 1): f for f in seen["others"]["fast"]}
+    passed = t[_first((i for i in range(len(t)) if fast[round(t[i], 1)][2] - b.FAST_LENGTH > pos[i]),
+                      "the fast car passed the ego")]
+    c = trajectory(out, "ego")
+    rows = {round(x, 1): k for k, x in enumerate(c["t"])}
+    for i in range(first_blocked, len(t)):
+        if t[i] >= passed:
+            break
+        # SUMO never had the ego in the blocked lane in front of the fast car
+        assert lane[i] == "a_0", (t[i], lane[i])
+        f_front = fast[round(t[i], 1)][2]
+        alongside = f_front > pos[i] - EGO_LENGTH and f_front - b.FAST_LENGTH < pos[i]
+        if alongside:  # the body stays within a_0 (its half width from the front bumper's offset)
+            k = rows[round(t[i], 1)]
+            assert c["lane"][k] == "a_0" and c["lateral_offset"][k] + HALF_WIDTH <= b.LANE_WIDTH / 2 + 0.05
+    _no_collision(out)
+    # the change is made later, behind the fast car (SUMO asks again once it is no longer blocked)
+    later = [i for i in range(len(t)) if t[i] > passed and lane[i] == "a_1"]
+    assert later, "the ego never changed to a_1 after the fast car had passed"
+    assert "b_0" in lane[later[0]:]
+
+
+# -- 2. held at its lane's end for a change: the car creeps into it at CREEP_SPEED -------------------
+def test_a_car_held_at_its_lane_end_creeps_into_the_change(tmp_path):
+    toml, end = b.lane_end_wait(tmp_path)
+    out = tmp_path / "out"
+    steps = b.probe(toml, out, 40.0)["steps"]
+    t = np.array([s[0] for s in steps])
+    lane = [s[1] for s in steps]
+    pos = np.array([s[2] for s in steps])
+    vx = np.array([s[3] for s in steps])
+    changing = np.array([s[6] for s in steps], bool)
+    # SUMO holds the ego at the end of a_0 (the long vehicle alongside blocks the change)
+    held = np.array([ln == "a_0" for ln in lane]) & (vx < 0.05) & (pos > end - 3.0) & ~changing
+    assert held.sum() * 0.1 >= 5.0
+    t_held = t[held][-1]
+    # the change begins at standstill once the long vehicle has gone ...
+    start = _first((i for i in range(len(t)) if t[i] > t_held and changing[i]), "a change began after the wait")
+    assert vx[start] < 0.5 and lane[start] == "a_0"
+    # ... and the car rolls into it at about CREEP_SPEED until SUMO has it on the target's lanes
+    on = _first((i for i in range(start, len(t)) if lane[i] and lane[i] != "a_0"), "SUMO had the ego off a_0")
+    assert lane[on] in (":n1_0_0", "b_0")
+    creep = vx[start:on]
+    assert creep.max() <= CREEP_SPEED * 1.15, creep.max()  # measured 1.66 m/s (the speed loop's overshoot)
+    assert creep.max() >= CREEP_SPEED * 0.9
+    # the change is 8 m at standstill (lane_change_min_length), SUMO maps the car over at mid-change:
+    # 4 m at 1.5 m/s plus the ramp to it, ~3 s (measured 2.9 s)
+    assert t[on] - t[start] <= 5.0
+    assert "b_0" in lane[on:]
+    _no_collision(out)
+
+
+# -- 3. a corner seen too late is braked for harder than CURVE_BRAKE_MAX x curve_decel ---------------
+def _corner_run(tmp_path, lead, speed):
+    out = tmp_path / "out"
+    summary = run_scenario(b.corner(tmp_path, lead, speed), out)
+    assert summary["egos"]["ego"]["end_reason"] == "arrived"
+    _no_collision(out)
+    return trajectory(out, "ego")
+
+
+LATE_REASON = ("the vType's decel is used only while the car is more than 1 s of firm braking above the profile "
+               "where it is; closer to the corner the firm braking no longer reaches the corner's speed")
+
+
+@pytest.mark.parametrize("lead, speed", [
+    pytest.param(10.0, 16.0, marks=pytest.mark.xfail(strict=True, reason=LATE_REASON + ": 6.37 m/s^2 for 0.4 s, "
+                                                      "then 3.8; enters at 11.4 m/s, |ay| 4.97 m/s^2")),
+    pytest.param(15.0, 16.0, marks=pytest.mark.xfail(strict=True, reason=LATE_REASON + ": never more than 3.85 "
+                                                      "m/s^2; |ay| 4.68 m/s^2")),
+    (25.0, 18.0),
+])
+def test_a_corner_seen_late_is_braked_for_up_to_the_vtypes_decel(tmp_path, lead, speed):
+    """Inserted at the limit `lead` m before an R 20 m corner (~9 m/s allowed): the comfortable
+    1.4 x curve_decel (3.5 m/s^2) would enter it too fast."""
+    c = _corner_run(tmp_path, lead, speed)
+    firm = CURVE_BRAKE_MAX * CFG.curve_decel
+    assert c["ax"].min() < -(firm + 1.0)  # beyond the firm braking (it realises up to ~3.9 m/s^2)
+    assert c["ax"].min() >= -VTYPE_DECEL * 1.02
+    assert np.abs(c["ay"]).max() <= CFG.curve_lateral_accel + 0.5
+
+
+def test_a_corner_seen_in_time_is_braked_for_comfortably(tmp_path):
+    c = _corner_run(tmp_path, 200.0, 16.0)
+    assert c["curve_limited"].any() and c["vx"].min() < 10.0  # it slowed for the corner
+    assert c["ax"].min() >= -CURVE_BRAKE_MAX * CFG.curve_decel
+    assert np.abs(c["ay"]).max() <= CFG.curve_lateral_accel + 0.5
+
+
+# -- 4. Krauss' dawdling: SUMO accelerating at (1 - sigma/2) accel on average is followed as such -----
+def _crossing(t, v, level):
+    """The time v first reaches `level`, interpolated between rows."""
+    i = int(np.argmax(v >= level))
+    assert v[i] >= level and i > 0
+    return t[i - 1] + (level - v[i - 1]) / (v[i] - v[i - 1]) * (t[i] - t[i - 1])
+
+
+DAWDLE_REASON = ("drive() shapes SUMO's rate (v + a dt, re-anchored each step) as a small speed error: within "
+                 "+-1.5 m/s^2 it is closed over 0.3 s, i.e. cut")
+
+
+@pytest.mark.parametrize("sigma", [
+    0.0,  # measured 2.77 m/s^2 (+6 %: the PI feedback adds to the rate)
+    pytest.param(0.5, marks=pytest.mark.xfail(strict=True, reason=DAWDLE_REASON + ": 1.71 m/s^2 against 1.95")),
+    pytest.param(0.9, marks=pytest.mark.xfail(strict=True, reason=DAWDLE_REASON + ": 0.99 m/s^2 against 1.43")),
+])
+def test_dawdled_acceleration_is_followed_at_sumos_mean_rate(tmp_path, sigma):
+    """Free road from standstill to the limit (20 m/s). Krauss dawdles by sigma accel dt times a
+    uniform [0, 1) draw per step (for speeds above accel x 1 s), so SUMO's own mean is (1 - sigma/2) accel;
+    measured from 5 m/s to 90 % of the limit (below accel x 1 s SUMO dawdles less; at the limit it hovers)."""
+    out = tmp_path / "out"
+    run_scenario(b.free_road(tmp_path, sigma), out)
+    c = trajectory(out, "ego")
+    mean = (18.0 - 5.0) / (_crossing(c["t"], c["vx"], 18.0) - _crossing(c["t"], c["vx"], 5.0))
+    assert mean == pytest.approx((1.0 - sigma / 2.0) * VTYPE_ACCEL, rel=0.10)
+    assert c["vx"].max() <= 20.0 * 1.03  # and no sprint past the limit
+
+
+def test_next_target_speed_reads_sumos_bounds_with_dawdling():
+    """sigma 0.5, accel 2.6: the wish's upper bound as dawdling reaches it is (1 - 0.5) 2.6 = 1.3 m/s^2,
+    its mean (1 - 0.25) 2.6 = 1.95 m/s^2; decel 4.5; dt 0.1; SUMO's wish was computed from 10 m/s,
+    the ego is at 10.05 m/s now."""
+    acc, mean, dec, dt, v_then, v_now = 1.3, 1.95, 4.5, 0.1, 10.0, 10.05
+    for wish in (10.26, 10.20, 10.13):  # undawdled, partly dawdled, fully dawdled: SUMO accelerating
+        assert next_target_speed(wish, v_then, v_now, acc, dec, dt, mean) == pytest.approx(v_now + 0.195)
+        assert next_target_speed(wish, v_then, v_now, acc, dec, dt) == pytest.approx(v_now + wish - v_then)
+    for wish in (10.12, 10.0, 9.6):  # inside the band: an absolute target (a limit, a safe speed)
+        assert next_target_speed(wish, v_then, v_now, acc, dec, dt, mean) == wish
+    # at the braking bound (10 - 0.45): the rate from the present speed, never below standstill
+    assert next_target_speed(9.55, v_then, v_now, acc, dec, dt, mean) == pytest.approx(v_now - 0.45)
+    assert next_target_speed(0.0, 0.3, 0.2, acc, dec, dt, mean) == 0.0
