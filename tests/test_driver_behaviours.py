@@ -167,15 +167,7 @@ def _crossing(t, v, level):
     return t[i - 1] + (level - v[i - 1]) / (v[i] - v[i - 1]) * (t[i] - t[i - 1])
 
 
-DAWDLE_REASON = ("drive() shapes SUMO's rate (v + a dt, re-anchored each step) as a small speed error: within "
-                 "+-1.5 m/s^2 it is closed over 0.3 s, i.e. cut")
-
-
-@pytest.mark.parametrize("sigma", [
-    0.0,  # measured 2.77 m/s^2 (+6 %: the PI feedback adds to the rate)
-    pytest.param(0.5, marks=pytest.mark.xfail(strict=True, reason=DAWDLE_REASON + ": 1.71 m/s^2 against 1.95")),
-    pytest.param(0.9, marks=pytest.mark.xfail(strict=True, reason=DAWDLE_REASON + ": 0.99 m/s^2 against 1.43")),
-])
+@pytest.mark.parametrize("sigma", [0.0, 0.5, 0.9])
 def test_dawdled_acceleration_is_followed_at_sumos_mean_rate(tmp_path, sigma):
     """Free road from standstill to the limit (20 m/s). Krauss dawdles by sigma accel dt times a
     uniform [0, 1) draw per step (for speeds above accel x 1 s), so SUMO's own mean is (1 - sigma/2) accel;

@@ -159,9 +159,13 @@ def drive(
     k_us: float,
     dt: float,
     delay_line: deque | None = None,
+    follow_rate: bool = False,
 ) -> Actuation:
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
-    to reach speed v_target [m/s] in time_to_target [s] and track `path`."""
+    to reach speed v_target [m/s] in time_to_target [s] and track `path`. `follow_rate`: v_target
+    is SUMO accelerating at its bound, a rate from the present speed (renewed every step), which
+    is followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back
+    (the feedback is SUMO's own: its next wish starts from the speed the ego reached)."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
     hint = memory.hint
     if hint is not None and getattr(path, "node_hint", None) is not None:
@@ -182,7 +186,7 @@ def drive(
     # dead-beat demand against the actuators' lag rings); larger ones pass at once (safety), and so
     # does the speed profile's (smooth already: a lag would brake past a curve's speed)
     band = cfg.accel_filter_band
-    if cfg.accel_filter_time > 0.0 and not memory.curve_limited:
+    if cfg.accel_filter_time > 0.0 and not memory.curve_limited and not follow_rate:
         small = -band < accel < band and -band < memory.accel_ff < band
         # small errors closed over speed_time_constant, not in one step (shaped_demand: a lightly damped
         # loop otherwise); not when stopping or creeping: there SUMO's wish is followed closely
@@ -190,7 +194,10 @@ def drive(
             accel = shaped_demand(accel, reach, cfg.speed_time_constant, band)
         if small:
             accel = memory.accel_ff + (accel - memory.accel_ff) * min(dt / cfg.accel_filter_time, 1.0)
-    lon = longitudinal_command(state.vx, v_target, accel, state.gear, memory.lon_integral, dt, mp, road,
+    # a rate's target is always a * dt ahead: as a speed error the PI added k_p a dt and a growing
+    # integral (2.77 m/s^2 for SUMO's 2.6), the shaping above cut it (0.99 for a dawdled mean of 1.43)
+    v_track = state.vx if follow_rate and state.vx > cfg.longitudinal.hold_speed else v_target
+    lon = longitudinal_command(state.vx, v_track, accel, state.gear, memory.lon_integral, dt, mp, road,
                                cfg.longitudinal, memory.accel, memory.braking)
     wanted = lon.throttle, lon.brake, lat.steer
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago

@@ -359,3 +359,9 @@ def path_from(net: PlanNetwork, ego_id: str, route: Sequence[str], lane: str, ro
     back = sum(shape_length(net.lane_shape(b)) for b in behind)
     lanes = plan_lanes(net, lane, route, route_index, ahead - back, best.lanes if best else ())
     return build_path(net, [*behind, *lanes])
+
+
+def sumo_accelerates(v_wanted: float, v_then: float, accel: float, dt: float) -> bool:
+    """SUMO's wish is at its acceleration bound as dawdling reaches it (see `next_target_speed`): the
+    target it gives is a rate from the present speed, not a speed to hold."""
+    return v_wanted >= v_then + accel * dt - 1e-3
