@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive
-from vdm_traffic.driver.planner import plan, sumo_accelerates
+from vdm_traffic.driver.planner import plan
 from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.recording import motion_values
@@ -146,7 +146,7 @@ class DynamicEgo(_Agent):
         self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
         self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
-        self.follow_rate = False  # the coming step's target is SUMO's acceleration, a rate (drive: feedforward only)
+        self.follow_rate = False  # the coming step's target is a rate (planner.Plan.rate; drive: feedforward only)
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
         self.handover: Handover | None = None
         self.command: Command | None = None  # None: SUMO decides lanes and speed
@@ -199,9 +199,7 @@ class DynamicEgo(_Agent):
             self.v_target = min(self.v_target, max(cmd.max_speed, self.state.vx - self.cfg.curve_decel * self.dt))
             if cmd.lane_change and p.memory.lane_change is not None:
                 self.command = cmd._replace(lane_change=0)  # started: once
-        # SUMO accelerating at its bound: the target is its (dawdled mean) rate from the present speed
-        self.follow_rate = (not p.curve_limited and self.v_target == p.v_target
-                            and sumo_accelerates(r.v_desired, self.speed_in_last_step, self.cf_accel, self.dt))
+        self.follow_rate = p.rate and self.v_target == p.v_target  # (not under a command's lower cap)
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:

@@ -32,7 +32,6 @@ PROFILE_WINDOW = 5.0  # m: the allowed speed is the lowest over this window (abo
 PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and between curves)
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
-LATE_HORIZON = 1.0  # s: a curve speed more than this long at CURVE_BRAKE_MAX below the present one is braked for at the vType's decel
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
 CREEP_SPEED = 1.5  # m/s: a lane change SUMO waits for at standstill rolls on at this speed
 CREEP_ROOM = 2.0  # m of path, and of gap to a leader, the creep needs
@@ -63,6 +62,7 @@ class Plan(NamedTuple):
     v_target: float  # m/s, speed to reach by the end of the coming step
     curve_limited: bool  # the driver slows below SUMO's wish for a curve ahead
     v_curve: float = float("inf")  # m/s, the speed the path allows at the end of the step
+    rate: bool = False  # v_target is a rate from the present speed (drive: follow_rate), not a speed to hold
 
 
 def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float,
@@ -118,22 +118,27 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         v_curve = min(v_here, v_step)
     else:
         v_curve = path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
-    # a late-seen curve (a path rebuilt with a tighter line: firm, not harsh; already too fast for
-    # it, e.g. inserted by SUMO just before a corner: as hard as the vType's decel allows)
-    firm = CURVE_BRAKE_MAX * decel if v_curve > state.vx - CURVE_BRAKE_MAX * decel * LATE_HORIZON else cf_decel
+    # a late-seen curve (a path rebuilt with a tighter line: firm, not harsh); too fast for firm braking
+    # to reach the curve's speed in time (above the profile braked at that rate, e.g. inserted by SUMO
+    # just before a corner): as hard as the vType's decel allows, until firm braking will do
+    late = state.vx > path.firm_speed(s_end) if isinstance(path, DrivePath) else False
+    firm = cf_decel if late else CURVE_BRAKE_MAX * decel
     floor = state.vx - min(cf_decel, firm) * dt
-    if v_curve < floor:
+    capped = v_curve < floor
+    if capped:
         v_curve = floor
     curve_limited = v_curve < v_sumo
     if curve_limited != memory.curve_limited or intent != memory.v_intent:  # one copy per step, not two
         memory = memory._replace(curve_limited=curve_limited, v_intent=intent)
     v_target = v_curve if curve_limited else v_sumo
+    # a rate from the present speed, not a speed: the cap's braking, or SUMO at its acceleration bound
+    rate = capped if curve_limited else sumo_accelerates(reading.v_desired, speed_in_last_step, cf_accel, dt)
     if memory.lane_change is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
         # so SUMO moves it over at mid-change
-        v_target = min(CREEP_SPEED, state.vx + cf_accel * dt)
-    return Plan(path, memory, v_target, curve_limited, v_curve)
+        v_target, rate = min(CREEP_SPEED, state.vx + cf_accel * dt), False
+    return Plan(path, memory, v_target, curve_limited, v_curve, rate)
 
 
 def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMemory) -> bool:
@@ -289,6 +294,7 @@ def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], 
     ds = path.node_spacing
     v_allowed = accelerating_profile(body_window_min(v_allowed, ds, PROFILE_WINDOW), ds, PROFILE_ACCEL)
     path.profile = braking_profile(v_allowed, ds, decel).tolist()
+    path.firm_profile = braking_profile(v_allowed, ds, CURVE_BRAKE_MAX * decel).tolist()
     return path
 
 

@@ -232,6 +232,7 @@ class DrivePath(LanePath):
         self.kappa = kappa
         self._caps = {}
         self.profile: list[float] | None = None  # m/s per node, the speed the path allows (set by the planner)
+        self.firm_profile: list[float] | None = None  # m/s per node, the fastest from which firm braking keeps to it
 
     def _grid(self, values: list[float], s: float) -> float:
         g = (s - self._s0) / self._h
@@ -260,6 +261,11 @@ class DrivePath(LanePath):
     def speed(self, s: float) -> float:
         """The speed the path allows at s (interpolated in arc length); inf without a profile."""
         return math.inf if self.profile is None else self._grid(self.profile, s)
+
+    def firm_speed(self, s: float) -> float:
+        """The highest speed at s from which braking at the planner's firm rate reaches every speed
+        the path allows ahead in time (`firm_profile`); inf without one."""
+        return math.inf if self.firm_profile is None else self._grid(self.firm_profile, s)
 
     def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:  # the old constant-a_y cap
         return self.speed(s)
