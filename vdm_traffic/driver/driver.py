@@ -163,9 +163,8 @@ def drive(
 ) -> Actuation:
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
     to reach speed v_target [m/s] in time_to_target [s] and track `path`. `follow_rate`: v_target
-    is SUMO accelerating at its bound, a rate from the present speed (renewed every step), which
-    is followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back
-    (the feedback is SUMO's own: its next wish starts from the speed the ego reached)."""
+    is a rate from the present speed, renewed every step (the curve cap's braking, `Plan.rate`),
+    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
     hint = memory.hint
     if hint is not None and getattr(path, "node_hint", None) is not None:
@@ -194,8 +193,8 @@ def drive(
             accel = shaped_demand(accel, reach, cfg.speed_time_constant, band)
         if small:
             accel = memory.accel_ff + (accel - memory.accel_ff) * min(dt / cfg.accel_filter_time, 1.0)
-    # a rate's target is always a * dt ahead: as a speed error the PI added k_p a dt and a growing
-    # integral (2.77 m/s^2 for SUMO's 2.6), the shaping above cut it (0.99 for a dawdled mean of 1.43)
+    # a rate's target is always a dt ahead: as a speed error the PI adds k_p a dt and a growing integral
+    # (the cap's 3.5 and 6.0 m/s^2 became 3.7-3.9 and 6.4)
     v_track = state.vx if follow_rate and state.vx > cfg.longitudinal.hold_speed else v_target
     lon = longitudinal_command(state.vx, v_track, accel, state.gear, memory.lon_integral, dt, mp, road,
                                cfg.longitudinal, memory.accel, memory.braking)

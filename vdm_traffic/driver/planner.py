@@ -131,8 +131,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     if curve_limited != memory.curve_limited or intent != memory.v_intent:  # one copy per step, not two
         memory = memory._replace(curve_limited=curve_limited, v_intent=intent)
     v_target = v_curve if curve_limited else v_sumo
-    # a rate from the present speed, not a speed: the cap's braking, or SUMO at its acceleration bound
-    rate = capped if curve_limited else sumo_accelerates(reading.v_desired, speed_in_last_step, cf_accel, dt)
+    rate = capped and curve_limited  # the cap's braking: a rate from the present speed, not a speed
     if memory.lane_change is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
@@ -365,9 +364,3 @@ def path_from(net: PlanNetwork, ego_id: str, route: Sequence[str], lane: str, ro
     back = sum(shape_length(net.lane_shape(b)) for b in behind)
     lanes = plan_lanes(net, lane, route, route_index, ahead - back, best.lanes if best else ())
     return build_path(net, [*behind, *lanes])
-
-
-def sumo_accelerates(v_wanted: float, v_then: float, accel: float, dt: float) -> bool:
-    """SUMO's wish is at its acceleration bound as dawdling reaches it (see `next_target_speed`): the
-    target it gives is a rate from the present speed, not a speed to hold."""
-    return v_wanted >= v_then + accel * dt - 1e-3
