@@ -146,6 +146,7 @@ class DynamicEgo(_Agent):
         self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
         self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
+        self.follow_rate = False  # the coming step's target is a rate (planner.Plan.rate; drive: feedforward only)
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
         self.follow_then = math.nan  # m/s: SUMO's followSpeed for the ego at the last step's state (planner.follow_target)
         self.handover: Handover | None = None
@@ -205,6 +206,7 @@ class DynamicEgo(_Agent):
             self.v_target = min(self.v_target, max(cmd.max_speed, self.state.vx - self.cfg.curve_decel * self.dt))
             if cmd.lane_change and p.memory.lane_change is not None:
                 self.command = cmd._replace(lane_change=0)  # started: once
+        self.follow_rate = p.rate and self.v_target == p.v_target  # (not under a command's lower cap)
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
@@ -228,7 +230,7 @@ class DynamicEgo(_Agent):
             self.memory = self.memory._replace(throttle=c.throttle, brake=c.brake, steer=c.steer)
             return
         act = drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path, self.memory, self.mp, self.road,
-                    self.cfg, self.k_us, h, self.delay_line)
+                    self.cfg, self.k_us, h, self.delay_line, self.follow_rate)
         self.memory, self.controls = act.memory, act.controls
 
     def begin_step(self) -> None:
