@@ -159,14 +159,8 @@ def _crossing(t, v, level):
     return t[i - 1] + (level - v[i - 1]) / (v[i] - v[i - 1]) * (t[i] - t[i - 1])
 
 
-DAWDLE_REASON = ("SUMO's rate (v + a dt, renewed each step) is tracked as a speed error: the PI adds k_p a dt, "
-                 "the small-error shaping cuts rates under 3 m/s^2 (docs/cosim.md, SUMO's wanted speed: open)")
-
-
 @pytest.mark.parametrize("sigma", [
-    0.0,  # measured 2.77 m/s^2 (+6.4 %)
-    pytest.param(0.5, marks=pytest.mark.xfail(strict=True, reason=DAWDLE_REASON + ": 1.71 m/s^2 against 1.95")),
-    pytest.param(0.9, marks=pytest.mark.xfail(strict=True, reason=DAWDLE_REASON + ": 0.99 m/s^2 against 1.43")),
+    0.0, 0.5, 0.9,  # (before SUMO's rate was followed as a rate: 2.77, 1.71, 0.99 m/s^2)
 ])
 def test_dawdled_acceleration_is_followed_at_sumos_mean_rate(tmp_path, sigma):
     """Free road from standstill to the limit (20 m/s). Krauss dawdles by sigma accel dt times a

@@ -188,7 +188,10 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     if curve_limited != memory.curve_limited or intent != memory.v_intent:  # one copy per step, not two
         memory = memory._replace(curve_limited=curve_limited, v_intent=intent)
     v_target = v_curve if curve_limited else v_sumo
-    rate = capped and curve_limited  # the cap's braking: a rate from the present speed, not a speed
+    # the cap's braking, and SUMO accelerating at its bound: rates from the present speed, not speeds to
+    # hold (fed back as speed errors they came out k_p a dt stronger, or shaped as small errors weaker:
+    # a dawdling SUMO's 1.95 m/s^2 became 1.71)
+    rate = (capped and curve_limited) or (not curve_limited and at_bound and v_sumo > state.vx)
     if cfg.longitudinal.max_jerk is not None:
         v_target = land_on(v_target, allowed_speed, state.vx, memory.accel_ff, cfg.accel_filter_time,
                            cfg.longitudinal.max_jerk, dt)
