@@ -13,7 +13,7 @@ from cosim_helpers import trajectory
 from sumo_nets import stop_and_go_leader
 from test_cosim_comfort import switches
 from vdm_traffic import Simulation
-from vdm_traffic.driver.planner import follow_target
+from vdm_traffic.driver.sumo_wish import follow_target, land_on
 
 DT, ACC, DEC = 0.1, 2.6, 4.5
 
@@ -91,7 +91,6 @@ def test_stop_and_go_behind_a_leader_is_comfortable_and_safe(tmp_path):
 def test_an_acceleration_lands_on_the_speed_limit_without_overshoot():
     """Accelerating at 2.5 m/s^2 towards 15 m/s with the acceleration falling at most at 10 m/s^3:
     the landing target keeps the overshoot below 0.02 m/s (a^2 / (2 j) = 0.31 m/s without it)."""
-    from vdm_traffic.driver.planner import land_on
     jerk, dt, top = 10.0, 0.01, 15.0
     for landing in (False, True):
         v, a = 10.0, 2.5

@@ -12,7 +12,8 @@ import pytest
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 from vdm_traffic.driver.path import LanePath
-from vdm_traffic.driver.planner import _intention, lane_change_length, lookahead
+from vdm_traffic.driver.planner import lane_change_length, lookahead
+from vdm_traffic.driver.sumo_wish import intention
 from vdm_traffic.driver.reference import REFINE_CUTOFF, drawn_arcs, drive_path
 from vdm_traffic.driver.speed_profile import braking_profile, comfortable_lateral_accel, curve_speed
 
@@ -130,15 +131,15 @@ def test_look_ahead_covers_braking_distance_and_two_seconds():
 
 def test_intention_ignores_dawdle_dips_but_passes_real_drops():
     cfg, mem = DriverConfig(), DriverMemory()
-    mem = mem._replace(v_intent=_intention(20.0, mem, cfg, 0.1))
+    mem = mem._replace(v_intent=intention(20.0, mem, cfg, 0.1))
     for dip in (19.9, 20.0, 19.88, 20.0, 19.95):  # Krauss dawdling: one-step dips
-        f = _intention(dip, mem, cfg, 0.1)
+        f = intention(dip, mem, cfg, 0.1)
         mem = mem._replace(v_intent=f)
         assert f >= 20.0 - cfg.intent_decay * 0.1 - 1e-9
-    f = _intention(18.0, mem, cfg, 0.1)  # braking for a leader
+    f = intention(18.0, mem, cfg, 0.1)  # braking for a leader
     mem = mem._replace(v_intent=f)
     assert f == pytest.approx(18.0 + cfg.intent_band)
-    f = _intention(18.0, mem, cfg, 0.1, at_bound=True)
+    f = intention(18.0, mem, cfg, 0.1, at_bound=True)
     assert f == 18.0
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vdm_traffic.driver.planner import next_target_speed
+from vdm_traffic.driver.sumo_wish import next_target_speed
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.sumo.adapter import lane_change_wish
 

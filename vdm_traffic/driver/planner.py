@@ -15,6 +15,7 @@ from typing import NamedTuple, Protocol, Sequence
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange, lane_change_slope_curvature
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
+from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, next_target_speed
 from vdm_traffic.driver.speed_profile import (accelerating_profile, body_window_min, braking_profile, cog_curvature,
                                               curve_speed)
 from vdm_traffic.sumo.adapter import EgoReading, SumoError
@@ -32,7 +33,6 @@ PROFILE_WINDOW = 5.0  # m: the allowed speed is the lowest over this window (abo
 PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and between curves)
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
-FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
 CREEP_SPEED = 1.5  # m/s: a lane change SUMO waits for at standstill rolls on at this speed
 CREEP_ROOM = 2.0  # m of path, and of gap to a leader, the creep needs
 CREEP_END = 3.0  # m: this close to its lane's end the car is held there by SUMO
@@ -65,78 +65,6 @@ class Plan(NamedTuple):
     rate: bool = False  # v_target is a rate from the present speed (drive: follow_rate), not a speed to hold
 
 
-def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float,
-                      mean_accel: float | None = None) -> float:
-    """The speed to reach one step from now, from SUMO's wanted speed.
-
-    SUMO computed `v_wanted` (getSpeedWithoutTraCI) during the last step from the state it had
-    then (speed `v_then`): Krauss-style, v_wanted = clip(v_free, v_then - decel dt, v_then + accel dt).
-    Where it is inside that band it is an absolute target (speed limit, safe speed behind a
-    leader) and is followed as such; where it sits at a bound SUMO is accelerating or braking
-    as hard as it allows, and that rate is applied from the present speed. (Taking the value
-    as the next target everywhere halves every braking; taking its rate everywhere
-    oscillates at speed limits.) `accel` is the bound as the wish reaches it (with Krauss'
-    dawdling, (1 - sigma) times the vType's); with `mean_accel` (the dawdled mean, (1 - sigma/2)
-    times it) SUMO accelerating is followed at that mean, not at each step's random draw.
-    """
-    band = 1e-3
-    if v_wanted >= v_then + accel * dt - band:
-        return v_now + (v_wanted - v_then if mean_accel is None else mean_accel * dt)
-    if v_wanted <= v_then - decel * dt + band:
-        v = v_now + (v_wanted - v_then)
-        return v if v > 0.0 else 0.0
-    return v_wanted
-
-
-def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: float, follow_now: float,
-                  accel: float, decel: float, dt: float,
-                  mean_accel: float | None = None) -> tuple[float, bool] | None:
-    """The speed to reach one step from now behind the leader, from SUMO's car-following model asked
-    for the present state (`follow_now`: followSpeed at the ego's speed now, the gap now and the
-    leader's speed now), and whether that is at SUMO's acceleration or deceleration bound (a rate
-    from the present speed); None where the leader did not bind SUMO's last wish.
-
-    Why: SUMO's wish `v_wanted` is one step old (computed from speed `v_then`, the gap then). A
-    vehicle following it one step late brakes one step longer than SUMO's own vehicle would, lands
-    below SUMO's plan, is asked to accelerate, closes in, is asked to brake: stop-and-go at SUMO's
-    bounds, a pedal switch each time. Asking the same model for the present state takes the step
-    of delay out of that loop. The leader bound the wish if it lies between followSpeed then
-    (`follow_then`, at most v_then + a dt) and that less Krauss' dawdle (up to sigma a dt; `accel`
-    and `mean_accel` give sigma a = 2 (mean_accel - accel)). Other limits (lights, junctions, speed
-    limits) keep the one-step-old reading (next_target_speed). At SUMO's acceleration bound the rate
-    is its dawdled mean. Inside the bounds the safe speed carries the leader's own speed jitter (its
-    dawdling), which the planner's intention filter takes out as it does from SUMO's wish."""
-    if not (math.isfinite(follow_then) and math.isfinite(follow_now)):
-        return None
-    dawdle = 2.0 * (mean_accel - accel) * dt if mean_accel is not None else 0.0
-    tol = 1e-3
-    floor = max(v_then - decel * dt, 0.0)  # SUMO never asks for a negative speed
-    if not (follow_then - dawdle - tol <= v_wanted <= follow_then + tol or
-            (follow_then < floor and v_wanted <= floor + tol)):
-        return None
-    if follow_now >= v_now + accel * dt - tol:
-        return v_now + (mean_accel if mean_accel is not None else accel) * dt, True
-    if follow_now <= v_now - decel * dt + tol:
-        return (follow_now if follow_now > 0.0 else 0.0), True
-    return follow_now, False
-
-
-def land_on(v_target: float, v_top: float, v: float, accel: float, lag: float, jerk: float, dt: float) -> float:
-    """The target one step ahead [m/s], accelerating at `accel` [m/s^2] towards the speed limit
-    `v_top`, so that the acceleration ends at the limit with at most `jerk` [m/s^3] through a
-    first-order lag `lag` [s] (the demand low-pass): a <= sqrt(2 jerk (v_top - v - accel lag)).
-
-    Why: SUMO accelerates up to the limit and stops there within a step; a vehicle whose
-    acceleration falls at a limited jerk, behind a lag, overshoots the limit by a^2 / (2 jerk) +
-    a lag (0.3 m/s from 2.5 m/s^2 at 10 m/s^3) and then brakes (a brake pulse after each
-    acceleration in Hamburg, the roundabout, Ingolstadt)."""
-    if not v_target > v or not v_top > v:
-        return v_target
-    room = v_top - v - (accel * lag if accel > 0.0 else 0.0)
-    v_land = v + math.sqrt(2.0 * jerk * room) * dt if room > 0.0 else v
-    return v_land if v_land < v_target else v_target
-
-
 def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
          memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float,
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
@@ -163,7 +91,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
                              cf_decel, dt, cf_accel_mean)
     if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now
         v_sumo, at_bound = v_follow
-    v_sumo = intent = _intention(v_sumo, memory, cfg, dt, at_bound)
+    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
     if isinstance(path, DrivePath):  # the body from the CoG to the front bumper is in what it allows
@@ -208,23 +136,6 @@ def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMe
     path ahead and no leader close."""
     at_end = bool(r.lane) and net.lane_length(r.lane) - r.lane_pos < CREEP_END
     return (at_end and r.wish_strategic and path.length - memory.s > CREEP_ROOM and not r.gap < CREEP_ROOM)
-
-
-def _intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float,
-               at_bound: bool = False) -> float:
-    """SUMO's intention without its noise. Krauss' dawdling only ever lowers the wish, by a
-    random amount up to sigma accel dt in each step: the intention holds the recent top of the
-    wish (it rises with SUMO's wish at once and sinks at no more than intent_decay) but stays
-    within intent_band above it, so a real drop (braking for a leader, a light) passes with at
-    most the band's lag. Below FILTER_MIN_SPEED (stopping, creeping) and where SUMO accelerates
-    or brakes at its bound (its wish is then a rate from the present speed) SUMO's wish is
-    taken as it is."""
-    f = memory.v_intent
-    if not math.isfinite(f) or v_sumo < FILTER_MIN_SPEED or at_bound:
-        f = v_sumo
-    else:
-        f = min(max(v_sumo, f - cfg.intent_decay * dt), v_sumo + cfg.intent_band)
-    return f  # (the planner keeps it in memory.v_intent)
 
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
