@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import geometry_nets as g
+from vdm_traffic.driver.driver import DriverConfig
 from cosim_helpers import run_scenario, trajectory
 
 pytestmark = pytest.mark.sumo
@@ -86,3 +87,18 @@ def test_driving_quality_tool_prints_a_row_per_scenario():
     cells = rows[0].split(" | ")
     assert float(cells[2]) == pytest.approx(1.0, abs=0.1)  # travel time dynamic / kinematic
     assert cells[-1] == "arrived/arrived"
+
+
+def test_a_hairpin_tighter_than_full_lock_is_driven_at_the_full_lock_turns_speed(tmp_path, sedan_mp):
+    """A lane drawn at R 2.5 m (netconvert's junction turns: R 1-4 m) is tighter than the car turns at
+    full lock (R = L / tan(delta_max) = 3.95 m): the profile plans for the car's turn, v = sqrt(a_y L /
+    tan(delta_max)), not for the drawing (sqrt(4 * 2.5) = 3.2 m/s and less on the CoG's tighter
+    circle), and the car at lock accelerates out of it no harder than a_y allows."""
+    from vdm_traffic.driver.speed_profile import full_lock_curvature
+    ego, c = _drive(tmp_path, g.hairpin(tmp_path, radius=2.5, spacing=0.5))
+    v_lock = math.sqrt(DriverConfig().curve_lateral_accel / full_lock_curvature(sedan_mp.wheelbase, sedan_mp.max_steer))
+    lock = np.abs(c["steer"]) >= 0.999
+    assert lock.sum() >= 10  # the turn is driven at full lock
+    assert np.min(c["vx"][c["t"] > 5.0]) == pytest.approx(v_lock, rel=0.1)
+    assert np.max(np.abs(c["ay"][lock])) <= 4.3  # at lock: planned 4.0, the sideslip's share while accelerating
+    assert np.percentile(np.abs(c["ay"]), 99) <= 4.0

@@ -14,7 +14,10 @@ from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 from vdm_traffic.driver.path import LanePath
 from vdm_traffic.driver.planner import _intention, lane_change_length, lookahead
 from vdm_traffic.driver.reference import drive_path
-from vdm_traffic.driver.speed_profile import braking_profile, comfortable_lateral_accel, curve_speed
+from vdm_traffic.driver.speed_profile import (braking_profile, cog_curvature, comfortable_lateral_accel, curve_speed,
+                                              drivable_curvature, full_lock_curvature, turn_speed)
+from vdm_traffic.vehicle.dynamics import derivatives
+from vdm_traffic.vehicle.state import Controls, VehicleState
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import driving_quality as dq  # noqa: E402
@@ -83,6 +86,48 @@ def test_braking_profile_reaches_each_limit_at_the_given_deceleration():
     assert prof[200] == pytest.approx(10.0)
     assert prof[100] == pytest.approx(math.sqrt(100.0 + 2 * 2.5 * 100.0))
     assert prof[0] == pytest.approx(30.0) and prof[250] == pytest.approx(30.0)
+
+
+def test_full_lock_curvature_is_the_vehicle_models_tightest_turn(sedan_mp):
+    """The dynamic model at full lock, its lateral states relaxed with the speed frozen: yaw rate / vx
+    tends to tan(delta_max) / L at walking pace (the kinematic bicycle) and is below it faster (the
+    tyres slip: 0.87 of it at 3 m/s), so no more lateral acceleration than v^2 times it is realised."""
+    cap = full_lock_curvature(sedan_mp.wheelbase, sedan_mp.max_steer)
+    assert cap == pytest.approx(math.tan(0.6) / 2.7)  # R 3.95 m for the sedan
+    for v in (0.3, 0.8, 2.0, 3.2):
+        vy = r = 0.0
+        for _ in range(800):
+            d, _ = derivatives(VehicleState(0.0, 0.0, 0.0, v, vy, r, 0), Controls(0.0, 0.0, 1.0), sedan_mp)
+            vy, r = vy + 0.005 * d.vy, r + 0.005 * d.yaw_rate
+        assert r / v <= cap
+        if v < 0.5:
+            assert r / v == pytest.approx(cap, rel=0.025)
+
+
+def test_drivable_curvature_is_the_cogs_circle_capped_at_full_lock():
+    d, lr, cap = 2.55, 1.6, full_lock_curvature(2.7, 0.6)
+    kappa = np.array([1 / 300.0, -1 / 12.0, 1 / 1.5, -1 / 0.8])  # the last two: netconvert turns tighter than lock
+    got = drivable_curvature(kappa, d, lr, cap)
+    for k, g in zip(kappa[:2], got[:2]):  # R_cog^2 = R^2 - d^2 - 2 lr d (closed form)
+        assert g == pytest.approx(1.0 / math.sqrt(1.0 / k ** 2 - d * d - 2 * lr * d), rel=1e-9)
+        assert g == pytest.approx(abs(float(cog_curvature(np.array([k]), d, lr)[0])))
+    assert np.all(got[2:] == cap)
+    # the speed a drawing tighter than full lock allows is the full-lock turn's: sqrt(a_y L / tan(delta_max))
+    v = curve_speed(got, 4.0, 2.0, 14.0, 33.3)
+    assert v[2] == pytest.approx(math.sqrt(4.0 * 2.7 / math.tan(0.6)))
+
+
+def test_turn_speed_keeps_the_cars_own_turn_at_the_comfortable_lateral_acceleration():
+    args = (4.0, 2.0, 14.0, 33.3)
+    for v, r in ((3.0, 0.66), (8.0, 0.5), (20.0, 0.15)):
+        vt = turn_speed(r, v, 0.0, 2.6, *args)
+        kappa = r / v  # the turn it drives now; at vt: vt^2 kappa = a_y(v)
+        assert vt * vt * kappa == pytest.approx(float(comfortable_lateral_accel(v, *args)), rel=1e-9)
+        assert turn_speed(-r, v, 0.0, 2.6, *args) == vt
+    # at the sideslip of full lock (vy = vx tan(beta)) accelerating adds tan(beta) ax: the allowance shrinks
+    vt = turn_speed(0.66, 3.0, 0.99, 2.6, *args)
+    assert vt * vt * 0.66 / 3.0 == pytest.approx(4.0 - 0.33 * 2.6, rel=1e-9)
+    assert turn_speed(0.0, 10.0, 0.0, 2.6, *args) == math.inf
 
 
 def test_look_ahead_covers_braking_distance_and_two_seconds():

@@ -15,8 +15,9 @@ from typing import NamedTuple, Protocol, Sequence
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange, lane_change_slope_curvature
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
-from vdm_traffic.driver.speed_profile import (accelerating_profile, body_window_min, braking_profile, cog_curvature,
-                                              curve_speed)
+from vdm_traffic.driver.speed_profile import (accelerating_profile, body_window_min, braking_profile,
+                                              curve_speed, drivable_curvature, full_lock_curvature,
+                                              turn_speed)
 from vdm_traffic.sumo.adapter import EgoReading, SumoError
 from vdm_traffic.sumo.convert import front_from_cog
 from vdm_traffic.vehicle.state import ModelParams, VehicleState
@@ -31,6 +32,7 @@ BLEND_TIME, BLEND_MIN = 3.0, 40.0  # s, m: a rebuilt path returns from the ego's
 PROFILE_WINDOW = 5.0  # m: the allowed speed is the lowest over this window (about a car length)
 PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and between curves)
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
+LOCK_STEER = 0.9  # |steer| from which the car is at (near) full lock and may turn tighter than its path
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 LATE_HORIZON = 1.0  # s: a curve speed more than this long at CURVE_BRAKE_MAX below the present one is braked for at the vType's decel
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
@@ -116,6 +118,12 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # braking ramp that asks for the ramp's own deceleration (curve_decel), not a step to it
         v_step = v + (v_lead - v) * dt / (dt + PROFILE_LEAD) if v_lead < v else v_lead
         v_curve = min(v_here, v_step)
+        if abs(memory.steer) >= LOCK_STEER:
+            # at full lock the car may turn tighter than its path (steering back onto a line drawn tighter
+            # than it can turn): no faster than the turn it drives allows (holding the present speed was
+            # not enough: the speed loop's lag let it creep up at ~1 m/s^2, a_y 4.8 m/s^2)
+            v_curve = min(v_curve, turn_speed(state.yaw_rate, v, state.vy, PROFILE_ACCEL, cfg.curve_lateral_accel,
+                                              cfg.curve_lateral_accel_high, cfg.curve_speed_low, cfg.curve_speed_high))
     else:
         v_curve = path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
     # a late-seen curve (a path rebuilt with a tighter line: firm, not harsh; already too fast for
@@ -241,7 +249,8 @@ def _change_to(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReadin
 
 
 def _body(mp: ModelParams) -> dict[str, float]:
-    return {"cog_to_front": mp.cog_to_front, "lr": mp.lr}
+    return {"cog_to_front": mp.cog_to_front, "lr": mp.lr,
+            "max_curvature": full_lock_curvature(mp.wheelbase, mp.max_steer)}
 
 
 class _Front:
@@ -266,7 +275,8 @@ def _on(path: "DrivePath", front: tuple[float, float], memory: DriverMemory, s_g
 
 def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], offset, cfg: DriverConfig,
                    decel: float, width: float, v: float, previous: DrivePath | None = None,
-                   shift: float = 0.0, cog_to_front: float = 0.0, lr: float = 0.0) -> "DrivePath":
+                   shift: float = 0.0, cog_to_front: float = 0.0, lr: float = 0.0,
+                   max_curvature: float = math.inf) -> "DrivePath":
     """The smoothed path over the centreline path `raw`, with its speed profile. `offset`: the
     offset from the centreline the line keeps at the ego (a number: the reference driven so far;
     "here": where the ego is, within the corridor; None: the centreline, for a lane change).
@@ -283,8 +293,9 @@ def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], 
     longest = max(KERNEL_MIN, KERNEL_TIME * max(v, v_limit(net, raw)))
     path = drive_path(raw, corridor, s_car - PATH_BEHIND, s_car, float(offset or 0.0), blend, longest,
                       previous=previous, shift=shift)
-    # the CoG's circle is tighter than the line the front bumper follows (it is the CoG's a_y that is felt)
-    v_allowed = curve_speed(cog_curvature(path.kappa, cog_to_front, lr), cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low,
+    # the CoG's circle is tighter than the line the front bumper follows (it is the CoG's a_y that is felt),
+    # but never tighter than the car's full-lock circle
+    v_allowed = curve_speed(drivable_curvature(path.kappa, cog_to_front, lr, max_curvature), cfg.curve_lateral_accel, cfg.curve_lateral_accel_high, cfg.curve_speed_low,
                             cfg.curve_speed_high)
     ds = path.node_spacing
     v_allowed = accelerating_profile(body_window_min(v_allowed, ds, PROFILE_WINDOW), ds, PROFILE_ACCEL)

@@ -13,6 +13,8 @@ service braking; never more than the vType's decel) is a backward pass over the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -45,6 +47,40 @@ def cog_curvature(kappa, cog_to_front: float, lr: float):
     k2 = kappa * kappa * (cog_to_front * cog_to_front + 2.0 * lr * cog_to_front)
     room = np.maximum(1.0 - k2, 0.25) if isinstance(kappa, np.ndarray) else max(1.0 - k2, 0.25)  # floats: no numpy call
     return kappa * room ** -0.5
+
+
+def full_lock_curvature(wheelbase: float, max_steer: float) -> float:
+    """Curvature [1/m] of the tightest turn the car drives, as yaw rate per forward speed: at full lock
+    delta_max it turns about a point on the rear axle's line at R = L / tan(delta_max) (kinematic
+    bicycle, Rajamani 2.1; at speed understeer only widens it), and the CoG's lateral acceleration in
+    the body frame is then r vx = vx^2 tan(delta_max) / L. A lane drawn tighter (netconvert's junction
+    turns, R 1-4 m) is planned for this turn, not for the drawing: no more is realised."""
+    return math.tan(max_steer) / wheelbase
+
+
+def drivable_curvature(kappa: np.ndarray, cog_to_front: float, lr: float, max_curvature: float) -> np.ndarray:
+    """|curvature| [1/m] the CoG drives where the front bumper follows a line of curvature kappa: the
+    CoG's circle (cog_curvature), capped at the full-lock circle (full_lock_curvature)."""
+    return np.minimum(np.abs(cog_curvature(np.asarray(kappa, float), cog_to_front, lr)), max_curvature)
+
+
+def turn_speed(yaw_rate: float, v: float, vy: float, accel: float, a_low: float, a_high: float, v_low: float,
+               v_high: float) -> float:
+    """Highest speed [m/s] at which the circle the car turns now (curvature |r| / v) gives no more than
+    a_y(v) while it accelerates at up to `accel` (floats, per step; inf when not turning).
+
+    Off its line - out of a lane drawn tighter than full lock, steering back at lock - the car turns
+    tighter than its path says, and the profile alone would let it accelerate there. The CoG's
+    lateral acceleration is vy' + r vx (body frame); at the (kinematic) sideslip of a tight turn
+    vy = vx tan(beta), so accelerating adds tan(beta) ax to it (at full lock tan(beta) = lr tan(delta)
+    / L ~ 0.4: +0.8 m/s^2 at 2 m/s^2): the allowance is a_y - |vy / vx| accel."""
+    r = yaw_rate if yaw_rate >= 0.0 else -yaw_rate
+    if r * v < 1e-3:
+        return math.inf
+    f = (v - v_low) / max(v_high - v_low, 1e-9)
+    a_y = a_low + (0.0 if f < 0.0 else 1.0 if f > 1.0 else f) * (a_high - a_low)
+    a_y = max(a_y - abs(vy) / v * accel, 0.5 * a_y)
+    return math.sqrt(a_y * v / r)
 
 
 def body_window_min(v: np.ndarray, ds: float, length: float) -> np.ndarray:
