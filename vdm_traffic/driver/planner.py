@@ -33,6 +33,7 @@ PROFILE_WINDOW = 5.0  # m: the allowed speed is the lowest over this window (abo
 PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and between curves)
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 LOCK_STEER = 0.9  # |steer| from which the car is at (near) full lock and may turn tighter than its path
+LOCK_EASE = 1.0  # m/s^2: above the speed its own turn allows at lock, the car slows at this (easing off, no brake pulse)
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 LATE_HORIZON = 1.0  # s: a curve speed more than this long at CURVE_BRAKE_MAX below the present one is braked for at the vType's decel
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
@@ -120,10 +121,12 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         v_curve = min(v_here, v_step)
         if abs(memory.steer) >= LOCK_STEER:
             # at full lock the car may turn tighter than its path (steering back onto a line drawn tighter
-            # than it can turn): no faster than the turn it drives allows (holding the present speed was
-            # not enough: the speed loop's lag let it creep up at ~1 m/s^2, a_y 4.8 m/s^2)
-            v_curve = min(v_curve, turn_speed(state.yaw_rate, v, state.vy, PROFILE_ACCEL, cfg.curve_lateral_accel,
-                                              cfg.curve_lateral_accel_high, cfg.curve_speed_low, cfg.curve_speed_high))
+            # than it can turn): no faster than the turn it drives allows; a step over it is eased off at
+            # LOCK_EASE, not braked away (holding the present speed was not enough: the speed loop's lag
+            # let it creep up at ~1 m/s^2, a_y 4.8 m/s^2)
+            v_turn = turn_speed(state.yaw_rate, v, state.vy, PROFILE_ACCEL, cfg.curve_lateral_accel,
+                                cfg.curve_lateral_accel_high, cfg.curve_speed_low, cfg.curve_speed_high)
+            v_curve = min(v_curve, max(v_turn, v - LOCK_EASE * dt))
     else:
         v_curve = path.speed_cap(s_end, cfg.curve_lateral_accel, decel)
     # a late-seen curve (a path rebuilt with a tighter line: firm, not harsh; already too fast for
