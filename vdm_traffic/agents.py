@@ -35,6 +35,7 @@ from vdm_traffic.vehicle.params import VehicleParams
 from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params, stack_fields,
                                        stack_params, stack_states, unstack_state)
 
+_new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
 _CONTEXT_ORDER = ("z", "edge", "lane", "lane_pos", "lateral_offset", "v_desired", "leader", "gap", "leader_speed",
                   "slope", "grade", "in_junction", "lane_change", "curve_limited", "path_curvature", "v_curve")
@@ -121,9 +122,10 @@ class _Agent:
              path_curvature: float = math.nan, v_curve: float = math.nan) -> TrajectoryRow:
         r = self.reading
         # positional, in schema.CONTEXT's order (checked by _CONTEXT_ORDER at import): once per ego and step
-        return TrajectoryRow(t, self.id, *motion, r.z, r.edge, r.lane, r.lane_pos, r.lateral_offset, r.v_desired,
-                             r.leader, r.gap, r.leader_speed, r.slope, self.grade, sumo.in_junction(r.lane),
-                             lane_change, curve_limited, path_curvature, v_curve)
+        return _new_tuple(TrajectoryRow, (t, self.id, *motion, r.z, r.edge, r.lane, r.lane_pos, r.lateral_offset,
+                                          r.v_desired, r.leader, r.gap, r.leader_speed, r.slope, self.grade,
+                                          sumo.in_junction(r.lane), lane_change, curve_limited, path_curvature,
+                                          v_curve))
 
     def after_step(self, sumo: Sumo) -> None:
         pass
@@ -210,17 +212,20 @@ class DynamicEgo(_Agent):
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
-        motion = motion_values(self.state, self.forces, self.controls, self.mp.max_steer)
+        st, mp, path, memory = self.state, self.mp, self.path, self.memory
         kappa = math.nan
-        if self.path is not None:  # what the speed was planned for: the body and the steering's preview
-            s, path, mp = self.memory.s, self.path, self.mp
-            kappa = path.curvature(s - mp.cog_to_front)  # the largest |kappa| of the three, the first on ties
-            for k in (path.curvature(s), path.curvature(s + self.state.vx * self.cfg.preview_time)):
-                if abs(k) > abs(kappa):
-                    kappa = k
-            kappa = cog_curvature(kappa, mp.cog_to_front, mp.lr)
-        return self._row(sumo, t, motion, self.memory.lane_change is not None, self.curve_limited, kappa,
-                         self.v_curve)
+        if path is not None:  # what the speed was planned for: the body and the steering's preview
+            s, d = memory.s, mp.cog_to_front
+            kappa = path.curvature(s - d)  # the largest |kappa| of the three, the first on ties
+            k = path.curvature(s)
+            if abs(k) > abs(kappa):
+                kappa = k
+            k = path.curvature(s + st.vx * self.cfg.preview_time)
+            if abs(k) > abs(kappa):
+                kappa = k
+            kappa = cog_curvature(kappa, d, mp.lr)
+        return self._row(sumo, t, motion_values(st, self.forces, self.controls, mp.max_steer),
+                         memory.lane_change is not None, self.curve_limited, kappa, self.v_curve)
 
     def decide(self, t: float, j: int) -> None:
         """The controls for control period j of the step starting at t (the driver's, or set_controls')."""
@@ -252,10 +257,11 @@ class DynamicEgo(_Agent):
     def push(self, sumo: Sumo, t: float) -> None:
         """The pose for the coming step into SUMO: front bumper and heading."""
         self.external = None
-        st = self.state
-        if not math.isfinite(st.x + st.y + st.yaw + st.vx + st.vy + st.yaw_rate):
+        x, y, yaw, vx, vy, yaw_rate, _ = self.state
+        if not math.isfinite(x + y + yaw + vx + vy + yaw_rate):
             raise SumoError(f"ego {self.id!r}: vehicle state became non-finite at t = {t:.2f} s")
-        sumo.move(self.id, *front_from_cog(st.x, st.y, st.yaw, self.mp.cog_to_front), st.yaw)
+        d = self.mp.cog_to_front
+        sumo.move(self.id, x + d * math.cos(yaw), y + d * math.sin(yaw), yaw)  # front_from_cog inline
 
     def _arrived(self, sumo: Sumo, r: EgoReading) -> bool:
         """The front bumper reaches the end of the route within the next step (SUMO never ends a

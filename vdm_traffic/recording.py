@@ -75,18 +75,23 @@ CLEAN_END_REASONS = ("arrived", "duration")  # summary.json end_reason of an ego
 
 def motion_values(state: VehicleState, forces: Forces, controls: Controls, max_steer: float) -> MotionValues:
     """The model's part of a row (schema.MOTION) from its state, forces and controls."""
-    s, f, c = state, forces, controls
-    # positional (once per ego and step), in schema.MOTION's order: x, y, yaw, vx, vy, yaw_rate, ax, ay,
-    # throttle, brake, steer, delta, gear, rpm, f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr
-    return MotionValues(s.x, s.y, s.yaw, s.vx, s.vy, s.yaw_rate, f.ax, f.ay, c.throttle, c.brake, c.steer,
-                        c.steer * max_steer, s.gear + 1, f.engine_rpm, f.drive, f.brake, f.aero, f.roll, f.grade,
-                        f.lateral_front, f.lateral_rear)
+    x, y, yaw, vx, vy, yaw_rate, gear = state  # unpacked (once per ego and step; field orders checked below)
+    f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr, rpm, ax, ay = forces
+    throttle, brake, steer = controls
+    # positional, in schema.MOTION's order (tuple.__new__: a NamedTuple's __new__ without its Python frame)
+    return tuple.__new__(MotionValues, (x, y, yaw, vx, vy, yaw_rate, ax, ay, throttle, brake, steer, steer * max_steer,
+                                        gear + 1, rpm, f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr))
 
 
 if MotionValues._fields != ("x", "y", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "throttle", "brake", "steer",
                              "delta", "gear", "rpm", "f_drive", "f_brake", "f_aero", "f_roll", "f_grade", "f_yf",
                              "f_yr"):  # motion_values builds them positionally
     raise ImportError("recording.motion_values: schema.MOTION changed its columns; update motion_values")
+if (VehicleState._fields, Forces._fields, Controls._fields) != (
+        ("x", "y", "yaw", "vx", "vy", "yaw_rate", "gear"),
+        ("drive", "brake", "aero", "roll", "grade", "lateral_front", "lateral_rear", "engine_rpm", "ax", "ay"),
+        ("throttle", "brake", "steer")):  # motion_values unpacks them positionally
+    raise ImportError("recording.motion_values: the state, forces or controls changed their fields; update it")
 
 
 class Recorder:

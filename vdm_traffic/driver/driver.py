@@ -17,11 +17,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED, LongitudinalGains, longitudinal_command, shaped_demand
 from vdm_traffic.driver.path import LanePath
-from vdm_traffic.sumo.convert import front_from_cog
+from vdm_traffic.driver.reference import DrivePath
 from vdm_traffic.vehicle.backend import rate_limit
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
+_TWO_PI = 2.0 * math.pi
 COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3, "max_jerk": 10.0, "coast_band": 0.3, "pedal_band": 0.15}  # the co-simulation's speed gains (manoeuvres use the class's)
 
 
@@ -166,19 +167,25 @@ def drive(
     is a rate from the present speed, renewed every step (the curve cap's braking, `Plan.rate`),
     followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
+    x, y, yaw, vx, _, yaw_rate, _ = state
     hint = memory.hint
-    if hint is not None and getattr(path, "node_hint", None) is not None:
-        hint = path.node_hint(memory.s + state.vx * dt)  # the node spacing is 1 m: start where the bumper will be
-    proj = path.project(*front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front), hint)
-    lc = memory.lane_change
-    offset = proj.offset - lane_change_offset(lc, proj.s)
-    s_ahead = proj.s + state.vx * cfg.preview_time
-    slope, _ = lane_change_slope_curvature(lc, proj.s)
-    heading_error = math.remainder(state.yaw - path.heading(proj.s) - slope, 2.0 * math.pi)
-    kappa = path.curvature(s_ahead) + lane_change_slope_curvature(lc, s_ahead)[1]
+    if hint is not None and isinstance(path, DrivePath):
+        hint = path.node_hint(memory.s + vx * dt)  # the node spacing is 1 m: start where the bumper will be
+    d = mp.cog_to_front
+    proj = path.project(x + d * math.cos(yaw), y + d * math.sin(yaw), hint)  # front_from_cog inline
+    s, lc = proj.s, memory.lane_change
+    s_ahead = s + vx * cfg.preview_time
+    if lc is None:  # the lane-change terms are 0.0 (x - 0.0 is x; + 0.0 kept: it turns -0.0 into 0.0)
+        offset = proj.offset
+        heading_error = math.remainder(yaw - path.heading(s), _TWO_PI)
+        kappa = path.curvature(s_ahead) + 0.0
+    else:
+        offset = proj.offset - lane_change_offset(lc, s)
+        slope, _ = lane_change_slope_curvature(lc, s)
+        heading_error = math.remainder(yaw - path.heading(s) - slope, _TWO_PI)
+        kappa = path.curvature(s_ahead) + lane_change_slope_curvature(lc, s_ahead)[1]
 
-    lat = lateral_command(offset, heading_error, kappa, state.vx, state.yaw_rate, memory.lat_integral, dt, mp,
-                          cfg.lateral, k_us, mp.cog_to_front)
+    lat = lateral_command(offset, heading_error, kappa, vx, yaw_rate, memory.lat_integral, dt, mp, cfg.lateral, k_us, d)
     reach = time_to_target if time_to_target > dt else dt
     accel = (v_target - state.vx) / reach
     # small demands are low-passed (SUMO's wish jitters with its leader's dawdling, and a one-step

@@ -12,8 +12,10 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from vdm_traffic.vehicle.backend import clip
 from vdm_traffic.vehicle.state import ModelParams
+
+
+_new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
 
 
 class LateralGains(BaseModel):
@@ -55,7 +57,8 @@ def lateral_command(
     to it: the point moves at (v_y + d r)/v_x to the body axis, so the heading error is
     -kappa (l_r + d - m l_f v^2 / (L C_r)) (Rajamani 2.27-2.28 with the steady axle forces);
     the heading feedback acts on the deviation from that, not on the raw error."""
-    integral_term = clip(gains.k_integral * integral, -gains.integral_limit, gains.integral_limit)
+    limit, integral_term = gains.integral_limit, gains.k_integral * integral  # clip() inline: once per control step
+    integral_term = -limit if integral_term < -limit else limit if integral_term > limit else integral_term
     rear_slip = mp.mass * mp.lf / (mp.wheelbase * mp.c_rear) if understeer_gradient else 0.0
     d = mp.lf if point_ahead is None else point_ahead
     steady_heading_error = -curvature * (mp.lr + d - rear_slip * v * v)
@@ -70,4 +73,4 @@ def lateral_command(
     steer = delta / mp.max_steer
     if -1.0 < steer < 1.0 and v > gains.soft_speed and abs(offset) < gains.integral_zone:
         integral += offset * dt
-    return LateralCommand(clip(steer, -1.0, 1.0), integral)
+    return _new_tuple(LateralCommand, (-1.0 if steer < -1.0 else 1.0 if steer > 1.0 else steer, integral))

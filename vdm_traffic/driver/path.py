@@ -27,6 +27,9 @@ class LaneNetwork(Protocol):
     def lane_edge(self, lane: str) -> str: ...
 
 
+_new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
+
+
 class Projection(NamedTuple):
     s: float  # m along the path
     offset: float  # m, + = left of the path
@@ -111,6 +114,7 @@ class LanePath:
         xs, ys = self.xs, self.ys
         n = len(xs) - 1
         i = self._nearest_segment(x, y) if hint is None else 0 if hint < 0 else n - 1 if hint >= n else hint
+        first = i
         ax, ay = xs[i], ys[i]  # _foot(xs, ys, i, x, y) inline (the common case: the hint's segment)
         dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
         t = ((x - ax) * dx + (y - ay) * dy) / (dx * dx + dy * dy)
@@ -135,15 +139,18 @@ class LanePath:
         if 0.0 <= t <= 1.0 and (t < 0.5 and i > 0 or t >= 0.5 and i < n - 1):
             # inside a corner the neighbour's foot may lie on it too: take the nearer one
             k = i - 1 if t < 0.5 else i + 1
-            tk = _foot(xs, ys, k, x, y)
+            bx, by = xs[k], ys[k]  # _foot(xs, ys, k, x, y) inline (once per control step)
+            ex, ey = xs[k + 1] - bx, ys[k + 1] - by
+            tk = ((x - bx) * ex + (y - by) * ey) / (ex * ex + ey * ey)
             if 0.0 <= tk <= 1.0 and _dist2(xs, ys, k, tk, x, y) < _dist2(xs, ys, i, t, x, y):
                 i, t = k, tk
-        ax, ay = xs[i], ys[i]
-        dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
+        if i != first:  # (the hint's segment: ax, ay, dx, dy are its own already)
+            ax, ay = xs[i], ys[i]
+            dx, dy = xs[i + 1] - ax, ys[i + 1] - ay
         d2 = (x - ax - t * dx) ** 2 + (y - ay - t * dy) ** 2  # _dist2(xs, ys, i, t, x, y) inline
         s_path = self.s
-        return Projection(s_path[i] + t * (s_path[i + 1] - s_path[i]),
-                          math.copysign(math.sqrt(d2), dx * (y - ay) - dy * (x - ax)), i)
+        return _new_tuple(Projection, (s_path[i] + t * (s_path[i + 1] - s_path[i]),
+                                       math.copysign(math.sqrt(d2), dx * (y - ay) - dy * (x - ax)), i))
 
     def _nearest_segment(self, x: float, y: float) -> int:
         """Index of the segment nearest to (x, y): a full search (after a path is built)."""
