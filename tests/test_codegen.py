@@ -62,6 +62,9 @@ def test_kernel_is_bit_identical_to_generic_floats(vehicle, kinematic, pose, vx,
     assert type(fast[0]) is VehicleState and type(fast[1]) is type(reference[1])
     assert tuple(fast[0]) == tuple(reference[0])  # exact: the same operations in the same order
     assert tuple(fast[1]) == tuple(reference[1])
+    packed = stepper(mp, dt, kinematic=kinematic)(state, c, r)  # the kernel taking the tuples as they are
+    assert type(packed[0]) is VehicleState and tuple(packed[0]) == tuple(reference[0])
+    assert tuple(packed[1]) == tuple(reference[1])
 
 
 @settings(max_examples=400, deadline=None)

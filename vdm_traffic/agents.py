@@ -242,7 +242,7 @@ class DynamicEgo(_Agent):
         self._step_start = (self.state, self.forces, self.controls, self.memory)
 
     def act(self, sumo: Sumo, t: float) -> None:
-        self.begin_step()
+        self._step_start = (self.state, self.forces, self.controls, self.memory)  # begin_step inline
         for j in range(self.control_steps):
             self.decide(t, j)
             self.state, self.forces = self.step_vehicle(self.state, self.controls, self.road)

@@ -211,7 +211,8 @@ def drive(
         wanted = delay_line.popleft()
     throttle = rate_limit(memory.throttle, wanted[0], cfg.throttle_rate * dt)
     brake = rate_limit(memory.brake, wanted[1], cfg.brake_rate * dt)
-    steer = rate_limit(memory.steer, wanted[2], cfg.steer_rate * dt)
+    step, change = cfg.steer_rate * dt, wanted[2] - memory.steer  # rate_limit inline (the lateral part's last call)
+    steer = memory.steer + (-step if change < -step else step if change > step else change)
     # no integral action while the reference itself moves (lane change): it would wind up
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
     new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,

@@ -214,7 +214,7 @@ class _Emitter:
         return lines
 
 
-def _source(params: ModelParams, kinematic: bool) -> tuple[str, dict[str, Any]]:
+def _source(params: ModelParams, kinematic: bool, packed: bool = False) -> tuple[str, dict[str, Any]]:
     state = [Sym("input", name=n, varying=True) for n in STATE_NAMES]
     inv = {n: Sym("input", name=n) for n in INVARIANT_INPUTS}
     controls = Controls(*(inv[n] for n in Controls._fields))
@@ -228,7 +228,12 @@ def _source(params: ModelParams, kinematic: bool) -> tuple[str, dict[str, Any]]:
 
     em = _Emitter(tuple(new_state), tuple(forces))
     ind = "    "
-    src = [f"def kernel({', '.join((*STATE_NAMES, *INVARIANT_INPUTS[:-1], 'n', 'h'))}):"]
+    if packed:  # the state, controls and road as the tuples they are, n and h first (bound by `model.stepper`)
+        src = ["def kernel(n, h, state, controls, road):"]
+        src += [ind + f"{', '.join(fields)} = {name}"
+                for fields, name in ((STATE_NAMES, "state"), (Controls._fields, "controls"), (Road._fields, "road"))]
+    else:
+        src = [f"def kernel({', '.join((*STATE_NAMES, *INVARIANT_INPUTS[:-1], 'n', 'h'))}):"]
     src += [ind + line for line in em.lines("pre")]
     loop = em.loop_lines(state, tuple(new_state))
     held = [f"{s.name} = {n}" for s, n in zip(start, START_NAMES) if s in em.section] + em.lines("held")
@@ -256,9 +261,11 @@ def _source(params: ModelParams, kinematic: bool) -> tuple[str, dict[str, Any]]:
     return "\n".join(src) + "\n", namespace
 
 
-def compile_kernel(params: ModelParams, kinematic: bool = False) -> Callable[..., tuple[VehicleState, Forces]]:
-    """Generate and compile the float step kernel of one vehicle (~4 ms)."""
-    source, namespace = _source(params, kinematic)
+def compile_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
+                   ) -> Callable[..., tuple[VehicleState, Forces]]:
+    """Generate and compile the float step kernel of one vehicle (~4 ms). packed: it takes
+    (n, h, state, controls, road) instead of the 15 components (for `model.stepper`)."""
+    source, namespace = _source(params, kinematic, packed)
     exec(compile(source, f"<vdm_traffic kernel {params.mass:g} kg{' kinematic' if kinematic else ''}>", "exec"),
          namespace)
     kernel = namespace["kernel"]
@@ -266,8 +273,8 @@ def compile_kernel(params: ModelParams, kinematic: bool = False) -> Callable[...
     return kernel
 
 
-_BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {})  # dynamic, kinematic
-_BY_VALUE: dict[tuple[ModelParams, bool], Callable] = {}
+_BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {}, {}, {})  # dynamic, kinematic; packed alike
+_BY_VALUE: dict[tuple[ModelParams, bool, bool], Callable] = {}
 CACHE_SIZE = 256  # kernels per cache; the oldest is dropped beyond this
 
 
@@ -277,20 +284,21 @@ def _bounded_put(cache: dict, key: Any, value: Any) -> None:
     cache[key] = value
 
 
-def float_kernel(params: ModelParams, kinematic: bool = False) -> Callable[..., tuple[VehicleState, Forces]]:
-    """The compiled kernel for these parameters, generated on first use (~4 ms).
+def float_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
+                 ) -> Callable[..., tuple[VehicleState, Forces]]:
+    """The compiled kernel for these parameters (`compile_kernel`), generated on first use (~4 ms).
 
     Looked up by identity first (hashing the parameter tables costs ~2 us, too much for every
     step; the cache holds the parameters, so an id is not reused while cached), then by value,
     so equal vehicles (the same preset in many runs of a batch worker) share one kernel.
     """
-    by_id = _BY_ID[kinematic]
+    by_id = _BY_ID[kinematic + 2 * packed]
     hit = by_id.get(id(params))
     if hit is not None and hit[0] is params:
         return hit[1]
-    kernel = _BY_VALUE.get((params, kinematic))
+    kernel = _BY_VALUE.get((params, kinematic, packed))
     if kernel is None:
-        kernel = compile_kernel(params, kinematic)
-        _bounded_put(_BY_VALUE, (params, kinematic), kernel)
+        kernel = compile_kernel(params, kinematic, packed)
+        _bounded_put(_BY_VALUE, (params, kinematic, packed), kernel)
     _bounded_put(by_id, id(params), (params, kernel))
     return kernel

@@ -15,6 +15,7 @@ floats through the straight-line kernel `codegen` generates from the generic cod
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable, ClassVar, Protocol, runtime_checkable
 
 from vdm_traffic.vehicle.backend import FloatOps, clip, ops_for
@@ -82,15 +83,10 @@ def step(state: VehicleState, controls: Controls, params: ModelParams, road: Roa
 def stepper(params: ModelParams, dt: float, max_substep: float = DEFAULT_MAX_SUBSTEP,
             kinematic: bool = False) -> Callable[[VehicleState, Controls, Road], tuple[VehicleState, Forces]]:
     """`step` of one vehicle (floats) with the parameters and dt fixed, for loops that advance it
-    by the same dt many times: the kernel and the substep count are looked up once."""
+    by the same dt many times: the kernel and the substep count are looked up once, and the
+    packed kernel takes the three tuples as they are (no wrapper frame, no 15 arguments per call)."""
     n = substeps(dt, max_substep)
-    h = dt / n
-    kernel = float_kernel(params, kinematic)
-
-    def step_one(state: VehicleState, controls: Controls, road: Road) -> tuple[VehicleState, Forces]:
-        return kernel(*state, *controls, *road, n, h)
-
-    return step_one
+    return partial(float_kernel(params, kinematic, packed=True), n, dt / n)
 
 
 @dataclass(frozen=True)
