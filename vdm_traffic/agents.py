@@ -142,6 +142,8 @@ class DynamicEgo(_Agent):
     def __init__(self, vid: str, vehicle: VehicleParams, road: RoadConditions, dt: float, driver: DriverConfig) -> None:
         super().__init__(vid, vehicle, road, dt)
         self.cfg = driver
+        # read by every row and push: plain floats (a pydantic field read costs ~440 instructions, a NamedTuple's ~220)
+        self._per_step = (driver.preview_time, self.mp.cog_to_front, self.mp.lr, self.mp.max_steer)
         self.k_us = understeer_gradient(self.mp)
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
@@ -212,19 +214,20 @@ class DynamicEgo(_Agent):
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
-        st, mp, path, memory = self.state, self.mp, self.path, self.memory
+        st, path, memory = self.state, self.path, self.memory
+        preview_time, d, lr, max_steer = self._per_step
         kappa = math.nan
         if path is not None:  # what the speed was planned for: the body and the steering's preview
-            s, d = memory.s, mp.cog_to_front
+            s = memory.s
             kappa = path.curvature(s - d)  # the largest |kappa| of the three, the first on ties
             k = path.curvature(s)
             if abs(k) > abs(kappa):
                 kappa = k
-            k = path.curvature(s + st.vx * self.cfg.preview_time)
+            k = path.curvature(s + st.vx * preview_time)
             if abs(k) > abs(kappa):
                 kappa = k
-            kappa = cog_curvature(kappa, d, mp.lr)
-        return self._row(sumo, t, motion_values(st, self.forces, self.controls, mp.max_steer),
+            kappa = cog_curvature(kappa, d, lr)
+        return self._row(sumo, t, motion_values(st, self.forces, self.controls, max_steer),
                          memory.lane_change is not None, self.curve_limited, kappa, self.v_curve)
 
     def decide(self, t: float, j: int) -> None:
@@ -260,7 +263,7 @@ class DynamicEgo(_Agent):
         x, y, yaw, vx, vy, yaw_rate, _ = self.state
         if not math.isfinite(x + y + yaw + vx + vy + yaw_rate):
             raise SumoError(f"ego {self.id!r}: vehicle state became non-finite at t = {t:.2f} s")
-        d = self.mp.cog_to_front
+        d = self._per_step[1]
         sumo.move(self.id, x + d * math.cos(yaw), y + d * math.sin(yaw), yaw)  # front_from_cog inline
 
     def _arrived(self, sumo: Sumo, r: EgoReading) -> bool:

@@ -168,13 +168,13 @@ def drive(
     followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
     x, y, yaw, vx, _, yaw_rate, _ = state
+    preview_time, lateral_gains, steer_rate, d = _lateral_settings(cfg, mp)
     hint = memory.hint
     if hint is not None and isinstance(path, DrivePath):
         hint = path.node_hint(memory.s + vx * dt)  # the node spacing is 1 m: start where the bumper will be
-    d = mp.cog_to_front
     proj = path.project(x + d * math.cos(yaw), y + d * math.sin(yaw), hint)  # front_from_cog inline
     s, lc = proj.s, memory.lane_change
-    s_ahead = s + vx * cfg.preview_time
+    s_ahead = s + vx * preview_time
     if lc is None:  # the lane-change terms are 0.0 (x - 0.0 is x; + 0.0 kept: it turns -0.0 into 0.0)
         offset = proj.offset
         heading_error = math.remainder(yaw - path.heading(s), _TWO_PI)
@@ -185,7 +185,8 @@ def drive(
         heading_error = math.remainder(yaw - path.heading(s) - slope, _TWO_PI)
         kappa = path.curvature(s_ahead) + lane_change_slope_curvature(lc, s_ahead)[1]
 
-    lat = lateral_command(offset, heading_error, kappa, vx, yaw_rate, memory.lat_integral, dt, mp, cfg.lateral, k_us, d)
+    lat = lateral_command(offset, heading_error, kappa, vx, yaw_rate, memory.lat_integral, dt, mp, lateral_gains, k_us,
+                          d)
     reach = time_to_target if time_to_target > dt else dt
     accel = (v_target - state.vx) / reach
     # small demands are low-passed (SUMO's wish jitters with its leader's dawdling, and a one-step
@@ -211,7 +212,7 @@ def drive(
         wanted = delay_line.popleft()
     throttle = rate_limit(memory.throttle, wanted[0], cfg.throttle_rate * dt)
     brake = rate_limit(memory.brake, wanted[1], cfg.brake_rate * dt)
-    step, change = cfg.steer_rate * dt, wanted[2] - memory.steer  # rate_limit inline (the lateral part's last call)
+    step, change = steer_rate * dt, wanted[2] - memory.steer  # rate_limit inline (the lateral part's last call)
     steer = memory.steer + (-step if change < -step else step if change > step else change)
     # no integral action while the reference itself moves (lane change): it would wind up
     lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
@@ -220,6 +221,22 @@ def drive(
                               lon.accel, memory.v_intent, lon.braking, accel, memory.lc_from, memory.lc_started,
                               memory.curve_limited)
     return Actuation(Controls(throttle, brake, steer), new_memory, offset)
+
+
+_SETTINGS: dict[tuple[int, int], tuple] = {}  # (id(cfg), id(mp)) -> (cfg, mp, values)
+
+
+def _lateral_settings(cfg: DriverConfig, mp: ModelParams) -> tuple[float, LateralGains, float, float]:
+    """(preview_time, lateral gains, steer_rate, cog_to_front), read once per (driver, vehicle): a
+    pydantic field read costs ~440 instructions (CPython 3.11). The cache holds both: no id reuse."""
+    hit = _SETTINGS.get((id(cfg), id(mp)))
+    if hit is not None and hit[0] is cfg and hit[1] is mp:
+        return hit[2]
+    if len(_SETTINGS) >= 64:
+        _SETTINGS.clear()
+    values = (cfg.preview_time, cfg.lateral, cfg.steer_rate, mp.cog_to_front)
+    _SETTINGS[(id(cfg), id(mp))] = (cfg, mp, values)
+    return values
 
 
 def delay_line_for(cfg: DriverConfig) -> deque | None:

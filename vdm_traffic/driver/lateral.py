@@ -57,20 +57,44 @@ def lateral_command(
     to it: the point moves at (v_y + d r)/v_x to the body axis, so the heading error is
     -kappa (l_r + d - m l_f v^2 / (L C_r)) (Rajamani 2.27-2.28 with the steady axle forces);
     the heading feedback acts on the deviation from that, not on the raw error."""
-    limit, integral_term = gains.integral_limit, gains.k_integral * integral  # clip() inline: once per control step
+    (k_integral, limit, rear_slip, lr_plus_d, wheelbase, k_heading, k_offset, soft_speed, k_yaw_damping,
+     max_steer, integral_zone) = _constants(gains, mp, understeer_gradient, point_ahead)
+    integral_term = k_integral * integral  # clip() inline: once per control step
     integral_term = -limit if integral_term < -limit else limit if integral_term > limit else integral_term
-    rear_slip = mp.mass * mp.lf / (mp.wheelbase * mp.c_rear) if understeer_gradient else 0.0
-    d = mp.lf if point_ahead is None else point_ahead
-    steady_heading_error = -curvature * (mp.lr + d - rear_slip * v * v)
+    steady_heading_error = -curvature * (lr_plus_d - rear_slip * v * v)
     delta = (
-        math.atan(mp.wheelbase * curvature)
+        math.atan(wheelbase * curvature)
         + understeer_gradient * v * v * curvature
-        - gains.k_heading * (heading_error - steady_heading_error)
-        - math.atan(gains.k_offset * offset / (abs(v) + gains.soft_speed))
-        - gains.k_yaw_damping * (yaw_rate - v * curvature)
+        - k_heading * (heading_error - steady_heading_error)
+        - math.atan(k_offset * offset / (abs(v) + soft_speed))
+        - k_yaw_damping * (yaw_rate - v * curvature)
         - integral_term
     )
-    steer = delta / mp.max_steer
-    if -1.0 < steer < 1.0 and v > gains.soft_speed and abs(offset) < gains.integral_zone:
+    steer = delta / max_steer
+    if -1.0 < steer < 1.0 and v > soft_speed and abs(offset) < integral_zone:
         integral += offset * dt
     return _new_tuple(LateralCommand, (-1.0 if steer < -1.0 else 1.0 if steer > 1.0 else steer, integral))
+
+
+_CONSTANTS: dict[tuple, tuple] = {}  # (id(gains), id(mp), understeer_gradient, point_ahead) -> (gains, mp, values)
+CACHE_SIZE = 64  # entries (vehicles x gains); emptied when full
+
+
+def _constants(gains: LateralGains, mp: ModelParams, understeer_gradient: float, point_ahead: float | None
+               ) -> tuple[float, ...]:
+    """What `lateral_command` reads from its gains and the vehicle, computed once per (gains, vehicle):
+    a pydantic field read costs ~440 instructions and a NamedTuple field ~220 (CPython 3.11), 17 of
+    them per control step otherwise. Keyed by identity (the cache holds both, so an id is not reused
+    while cached); the values are the same expressions: l_r + d is the first sum of l_r + d - s v^2."""
+    key = (id(gains), id(mp), understeer_gradient, point_ahead)
+    hit = _CONSTANTS.get(key)
+    if hit is not None and hit[0] is gains and hit[1] is mp:
+        return hit[2]
+    rear_slip = mp.mass * mp.lf / (mp.wheelbase * mp.c_rear) if understeer_gradient else 0.0
+    d = mp.lf if point_ahead is None else point_ahead
+    values = (gains.k_integral, gains.integral_limit, rear_slip, mp.lr + d, mp.wheelbase, gains.k_heading,
+              gains.k_offset, gains.soft_speed, gains.k_yaw_damping, mp.max_steer, gains.integral_zone)
+    if len(_CONSTANTS) >= CACHE_SIZE:
+        _CONSTANTS.clear()
+    _CONSTANTS[key] = (gains, mp, values)
+    return values
