@@ -56,9 +56,6 @@ def sumo_binary(name: str = "sumo") -> str:
     return str(Path(_sumo_pkg.SUMO_HOME) / "bin" / name)
 
 
-_NO_WISH = (0, False, False)
-
-
 def lane_change_wish(left: int, right: int) -> tuple[int, bool, bool]:
     """(direction +1/-1/0, urgent, strategic) of the lane-change states getLaneChangeState(veh, +1)[0]
     and (veh, -1)[0]: a wish SUMO would act on - that direction, not blocked, not outweighed by a
@@ -283,8 +280,8 @@ class Sumo(SumoSession):
             right = v.getLaneChangeState(veh, -1)[0]
         else:
             left = right = 0
-        # most steps there is no wish either way: no call then (lane_change_wish's answer for it)
-        wish, urgent, strategic = lane_change_wish(left, right) if left & LCA_LEFT or right & LCA_RIGHT else _NO_WISH
+        wish, urgent, strategic = (lane_change_wish(left, right) if left & LCA_LEFT or right & LCA_RIGHT  # most steps
+                                   else (0, False, False))  # no wish either way: no call (what it would answer)
         if motion:
             yaw, speed, accel = yaw_from_sumo_angle(v.getAngle(veh)), v.getSpeed(veh), v.getAcceleration(veh)
         else:
@@ -296,7 +293,7 @@ class Sumo(SumoSession):
             edge, lane_pos, lateral = self.lane_edge(lane), v.getLanePosition(veh), v.getLateralLanePosition(veh)
         else:
             index, edge, lane_pos, lateral = -1, v.getRoadID(veh), math.nan, math.nan
-        return tuple.__new__(EgoReading, (  # positional, in EgoReading's order (a NamedTuple's __new__ without its frame)
+        return tuple.__new__(EgoReading, (  # in EgoReading's order (a NamedTuple's __new__ without its frame)
             x, y, z, yaw, speed, accel, lane, index, edge, lane_pos, lateral,
             math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
             wish, urgent, strategic, v.getRouteIndex(veh),
