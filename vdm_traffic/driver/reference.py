@@ -263,30 +263,13 @@ class DrivePath(LanePath):
 
     def node_hint(self, s: float) -> int:
         """The segment index at arc length s (a projection hint)."""
-        i, last = int((s - self._s0) / self._h), len(self.xs) - 2  # conditionals: builtin min/max cost more
-        i = i if i > 0 else 0
-        return i if i < last else last
-
-    # heading, curvature and speed: `_grid` inline, the same operations (eight lookups per step)
-    def heading(self, s: float) -> float:
-        """Direction of the line at s (central differences of the nodes) [rad, CCW from +x, unwrapped]."""
-        values, g = self._heading, (s - self._s0) / self._h
-        if g <= 0.0:
-            return values[0]
-        last = len(values) - 1
-        if g >= last:
-            return values[last]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
+        return min(max(int((s - self._s0) / self._h), 0), len(self.xs) - 2)
 
     def curvature(self, s: float) -> float:
-        """Curvature of the line at s (heading change per metre between nodes) [1/m, + = left turn]."""
+        """Curvature of the line at s [1/m, + = left turn]: `_grid` inline (four lookups per step)."""
         values, g = self._curvature, (s - self._s0) / self._h
-        if g <= 0.0:
-            return values[0]
-        last = len(values) - 1
-        if g >= last:
-            return values[last]
+        if g <= 0.0 or g >= len(values) - 1:
+            return values[0] if g <= 0.0 else values[-1]
         i = int(g)
         return values[i] + (g - i) * (values[i + 1] - values[i])
 
@@ -298,17 +281,7 @@ class DrivePath(LanePath):
 
     def speed(self, s: float) -> float:
         """The speed the path allows at s (interpolated in arc length); inf without a profile."""
-        values = self.profile
-        if values is None:
-            return math.inf
-        g = (s - self._s0) / self._h
-        if g <= 0.0:
-            return values[0]
-        last = len(values) - 1
-        if g >= last:
-            return values[last]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
+        return math.inf if self.profile is None else self._grid(self.profile, s)
 
     def firm_speed(self, s: float) -> float:
         """The highest speed at s from which braking at the planner's firm rate reaches every speed
