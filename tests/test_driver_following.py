@@ -86,6 +86,10 @@ def test_stop_and_go_behind_a_leader_is_comfortable_and_safe(tmp_path):
     jerk = np.diff(c["ax"]) / DT
     assert float(np.sqrt(np.mean(jerk * jerk))) <= 6.0
     assert np.nanmin(c["gap"]) > 0.0  # never inside SUMO's minGap of the leader
+    # standing close behind the standing leader, the car waits (no throttle for SUMO's 0.1 m/s nudges)
+    waiting = (c["vx"] <= 0.1) & (c["gap"] < 1.0) & (c["leader_speed"] < 0.5)
+    assert waiting.sum() >= 20
+    assert np.all(c["throttle"][waiting] == 0.0)
 
 
 def test_an_acceleration_lands_on_the_speed_limit_without_overshoot():

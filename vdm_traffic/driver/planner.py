@@ -36,6 +36,8 @@ PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal fi
 LOCK_STEER = 0.9  # |steer| from which the car is at (near) full lock and may turn tighter than its path
 LOCK_EASE = 1.0  # m/s^2: above the speed its own turn allows at lock, the car slows at this (easing off, no brake pulse)
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
+STANDSTILL_GAP = 1.0  # m (beyond SUMO's minGap): a car at standstill this close to a standing leader waits
+STANDSTILL_LEADER_SPEED = 0.5  # m/s: a leader slower than this stands (or creeps)
 CREEP_SPEED = 1.5  # m/s: a lane change SUMO waits for at standstill rolls on at this speed
 CREEP_ROOM = 2.0  # m of path, and of gap to a leader, the creep needs
 CREEP_END = 3.0  # m: this close to its lane's end the car is held there by SUMO
@@ -134,6 +136,12 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     if cfg.longitudinal.max_jerk is not None:
         v_target = land_on(v_target, allowed_speed, state.vx, memory.accel_ff, cfg.accel_filter_time,
                            cfg.longitudinal.max_jerk, dt)
+    if (state.vx <= cfg.longitudinal.hold_speed and reading.gap < STANDSTILL_GAP
+            and reading.leader_speed < STANDSTILL_LEADER_SPEED):
+        # at standstill close behind a leader that (nearly) stands: SUMO's safe speed nudges the car a
+        # few centimetres each time the leader rolls a little (0.1 m/s for a step: a throttle pulse, then
+        # the brake again; Hamburg's queues, 2.6 pedal switches per minute); a driver waits for room
+        v_target, rate = 0.0, False
     if memory.lane_change is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
