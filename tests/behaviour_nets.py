@@ -7,30 +7,15 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 from cosim_helpers import ROOT
 from geometry_nets import _single_edge, arc_points
-from sumo_nets import NETCONVERT, _scenario
+from sumo_nets import _netconvert, _scenario, straight_road
 
 LANE_WIDTH = 3.2  # m, netconvert's default
 EGO_VTYPE = ('<vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="6.0" sigma="{sigma}" '
              'speedDev="0"/>')
-
-
-def _netconvert(folder: Path, nodes: str, edges: str, connections: str = "") -> Path:
-    """sumo_nets._netconvert with an optional connection file (which lane leads where)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "n.nod.xml").write_text(f"<nodes>\n{textwrap.dedent(nodes)}</nodes>\n")
-    (folder / "e.edg.xml").write_text(f"<edges>\n{textwrap.dedent(edges)}</edges>\n")
-    args = [NETCONVERT, "-n", str(folder / "n.nod.xml"), "-e", str(folder / "e.edg.xml")]
-    if connections:
-        (folder / "c.con.xml").write_text(f"<connections>\n{textwrap.dedent(connections)}</connections>\n")
-        args += ["-x", str(folder / "c.con.xml")]
-    net = folder / "net.net.xml"
-    subprocess.run([*args, "-o", str(net), "--no-turnarounds", "true"], check=True, capture_output=True)
-    return net
 
 
 def lane_drop(folder: Path, length: float, speed: float) -> Path:
@@ -142,9 +127,7 @@ def corner(folder: Path, lead: float, speed: float, radius: float = 20.0) -> Pat
 
 def free_road(folder: Path, sigma: float, speed: float = 20.0) -> Path:
     """A straight one-lane road of 800 m, limit `speed`; the ego (accel 2.6, Krauss `sigma`) departs at standstill."""
-    folder.mkdir(parents=True, exist_ok=True)
-    _netconvert(folder, '<node id="a" x="0" y="0"/>\n<node id="b" x="800" y="0"/>\n',
-                f'<edge id="r" from="a" to="b" numLanes="1" speed="{speed}"/>\n')
+    straight_road(folder, 800, speed, edge="r")
     return _scenario(folder, f"""\
         {EGO_VTYPE.format(sigma=sigma)}
         <vehicle id="ego" type="ego_type" depart="0" departSpeed="0"><route edges="r"/></vehicle>

@@ -14,13 +14,28 @@ EGO_TYPE = '<vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="6
 CAR_TYPE = '<vType id="car" sigma="0" speedDev="0"/>'
 
 
-def _netconvert(folder: Path, nodes: str, edges: str) -> Path:
+def _netconvert(folder: Path, nodes: str, edges: str, connections: str = "") -> Path:
+    """net.net.xml in `folder` from node and edge XML (and optional connections: which lane leads where)."""
+    folder.mkdir(parents=True, exist_ok=True)
     (folder / "n.nod.xml").write_text(f"<nodes>\n{textwrap.dedent(nodes)}</nodes>\n")
     (folder / "e.edg.xml").write_text(f"<edges>\n{textwrap.dedent(edges)}</edges>\n")
+    args = [NETCONVERT, "-n", str(folder / "n.nod.xml"), "-e", str(folder / "e.edg.xml")]
+    if connections:
+        (folder / "c.con.xml").write_text(f"<connections>\n{textwrap.dedent(connections)}</connections>\n")
+        args += ["-x", str(folder / "c.con.xml")]
     net = folder / "net.net.xml"
-    subprocess.run([NETCONVERT, "-n", str(folder / "n.nod.xml"), "-e", str(folder / "e.edg.xml"), "-o", str(net),
-                    "--no-turnarounds", "true"], check=True, capture_output=True)
+    subprocess.run([*args, "-o", str(net), "--no-turnarounds", "true"], check=True, capture_output=True)
     return net
+
+
+def straight_road(folder: Path, length: float, speed: float, edge: str = "ab") -> Path:
+    """One straight single-lane edge `edge` from (0, 0) to (length, 0), limit `speed` m/s."""
+    return _netconvert(folder, f"""\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="{length}" y="0"/>
+        """, f"""\
+        <edge id="{edge}" from="a" to="b" numLanes="1" speed="{speed}"/>
+        """)
 
 
 def _scenario(folder: Path, routes: str, duration: float, ego_lines: str = 'id = "ego"') -> Path:
@@ -41,13 +56,7 @@ def _scenario(folder: Path, routes: str, duration: float, ego_lines: str = 'id =
 
 def stop_and_follower(folder: Path) -> Path:
     """A 1.5 km single-lane road; the ego stops at 500 m for 8 s (a SUMO stop), a car follows it."""
-    folder.mkdir(parents=True, exist_ok=True)
-    _netconvert(folder, """\
-        <node id="a" x="0" y="0"/>
-        <node id="b" x="1500" y="0"/>
-        """, """\
-        <edge id="ab" from="a" to="b" numLanes="1" speed="20"/>
-        """)
+    straight_road(folder, 1500, 20)
     return _scenario(folder, f"""\
         {EGO_TYPE}
         {CAR_TYPE}
@@ -86,13 +95,7 @@ def priority_crossing(folder: Path) -> Path:
 def stop_and_go_leader(folder: Path) -> Path:
     """A 1.2 km single-lane road at 16.7 m/s; a leader stops three times for 5 s (SUMO stops) and the
     ego (SUMO's default passenger decel 4.5 m/s^2, no dawdling) follows it 1.5 s behind: stop-and-go."""
-    folder.mkdir(parents=True, exist_ok=True)
-    _netconvert(folder, """\
-        <node id="a" x="0" y="0"/>
-        <node id="b" x="1200" y="0"/>
-        """, """\
-        <edge id="ab" from="a" to="b" numLanes="1" speed="16.7"/>
-        """)
+    straight_road(folder, 1200, 16.7)
     return _scenario(folder, f"""\
         <vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="4.5" sigma="0" speedDev="0"/>
         {CAR_TYPE}

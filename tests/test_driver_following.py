@@ -13,7 +13,7 @@ from cosim_helpers import trajectory
 from sumo_nets import stop_and_go_leader
 from test_cosim_comfort import switches
 from vdm_traffic import Simulation
-from vdm_traffic.driver.sumo_wish import follow_target, land_on
+from vdm_traffic.driver.sumo_wish import follow_target, land_on, wish_bound
 
 DT, ACC, DEC = 0.1, 2.6, 4.5
 
@@ -114,3 +114,11 @@ def test_an_acceleration_lands_on_the_speed_limit_without_overshoot():
             assert overshoot == pytest.approx(2.5 ** 2 / (2 * jerk), rel=0.15)
     assert land_on(12.0, 15.0, 12.0, 2.5, 0.25, jerk, 0.1) == 12.0  # not accelerating: untouched
     assert land_on(15.3, 15.0, 15.2, 1.0, 0.25, jerk, 0.1) == 15.3  # above the limit: untouched
+
+
+def test_wish_bound_classifies_krauss_band():
+    # from 10 m/s with accel 2.6, decel 4.5, dt 0.1 the band is [9.55, 10.26]
+    assert wish_bound(10.26, 10.0, ACC, DEC, DT) == 1
+    assert wish_bound(10.1, 10.0, ACC, DEC, DT) == 0
+    assert wish_bound(9.55, 10.0, ACC, DEC, DT) == -1
+    assert wish_bound(8.0, 10.0, ACC, DEC, DT) == -1  # below it: SUMO braking harder (emergency)

@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol, Sequence
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange, lane_change_slope_curvature
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
-from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, next_target_speed
+from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, next_target_speed, wish_bound
 from vdm_traffic.driver.speed_profile import (accelerating_profile, body_window_min, braking_profile,
                                               curve_speed, drivable_curvature, full_lock_curvature,
                                               turn_speed)
@@ -89,9 +89,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     v = state.vx if state.vx > 0.0 else 0.0
     v_sumo = next_target_speed(reading.v_desired, speed_in_last_step, state.vx, cf_accel, cf_decel, dt,
                                cf_accel_mean)
-    band = 1e-3  # as in next_target_speed: SUMO at its acceleration or deceleration bound gives a rate
-    at_bound = not (speed_in_last_step - cf_decel * dt + band < reading.v_desired
-                    < speed_in_last_step + cf_accel * dt - band)
+    at_bound = wish_bound(reading.v_desired, speed_in_last_step, cf_accel, cf_decel, dt) != 0  # a rate, not a target
     v_follow = follow_target(reading.v_desired, speed_in_last_step, state.vx, follow[0], follow[1], cf_accel,
                              cf_decel, dt, cf_accel_mean)
     if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now

@@ -12,6 +12,20 @@ from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
 
 
+BOUND_BAND = 1e-3  # m/s: a wish this close to a bound is at it
+
+
+def wish_bound(v_wanted: float, v_then: float, accel: float, decel: float, dt: float) -> int:
+    """Where SUMO's wish `v_wanted` (computed from speed `v_then`) sits in Krauss' band
+    [v_then - decel dt, v_then + accel dt]: +1 at the acceleration bound, -1 at (or below) the
+    deceleration bound, 0 inside (an absolute target)."""
+    if v_wanted >= v_then + accel * dt - BOUND_BAND:
+        return 1
+    if v_wanted <= v_then - decel * dt + BOUND_BAND:
+        return -1
+    return 0
+
+
 def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float,
                       mean_accel: float | None = None) -> float:
     """The speed to reach one step from now, from SUMO's wanted speed.
@@ -26,10 +40,10 @@ def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float
     dawdling, (1 - sigma) times the vType's); with `mean_accel` (the dawdled mean, (1 - sigma/2)
     times it) SUMO accelerating is followed at that mean, not at each step's random draw.
     """
-    band = 1e-3
-    if v_wanted >= v_then + accel * dt - band:
+    bound = wish_bound(v_wanted, v_then, accel, decel, dt)
+    if bound > 0:
         return v_now + (v_wanted - v_then if mean_accel is None else mean_accel * dt)
-    if v_wanted <= v_then - decel * dt + band:
+    if bound < 0:
         v = v_now + (v_wanted - v_then)
         return v if v > 0.0 else 0.0
     return v_wanted
@@ -56,14 +70,15 @@ def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: flo
     if not (math.isfinite(follow_then) and math.isfinite(follow_now)):
         return None
     dawdle = 2.0 * (mean_accel - accel) * dt if mean_accel is not None else 0.0
-    tol = 1e-3
+    tol = BOUND_BAND
     floor = max(v_then - decel * dt, 0.0)  # SUMO never asks for a negative speed
     if not (follow_then - dawdle - tol <= v_wanted <= follow_then + tol or
             (follow_then < floor and v_wanted <= floor + tol)):
         return None
-    if follow_now >= v_now + accel * dt - tol:
+    bound = wish_bound(follow_now, v_now, accel, decel, dt)
+    if bound > 0:
         return v_now + (mean_accel if mean_accel is not None else accel) * dt, True
-    if follow_now <= v_now - decel * dt + tol:
+    if bound < 0:
         return (follow_now if follow_now > 0.0 else 0.0), True
     return follow_now, False
 
