@@ -10,6 +10,7 @@ import pytest
 from vdm_traffic.driver.sumo_wish import next_target_speed
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes
 from vdm_traffic.sumo.adapter import lane_change_wish
+from conftest import vehicle
 
 
 def _circle(radius, arc, step=2.0):
@@ -118,8 +119,10 @@ def test_lane_change_wish_decoding():
     assert lane_change_wish(LEFT | SPEEDGAIN, RIGHT | STRATEGIC) == (-1, False, True)  # the route wins
 
 
-def test_pedals_for_force_invert_the_wheel_forces(sedan_mp):
+def test_pedals_for_force_invert_the_wheel_forces():
+    """The map without engine drag (with it: tests/test_engine_drag.py)."""
     from vdm_traffic.vehicle.inverse import pedals_for_force
+    sedan_mp = vehicle(engine_drag=None)
     from vdm_traffic.vehicle.backend import FloatOps
     from vdm_traffic.vehicle.dynamics import max_drive_force
     full = max_drive_force(20.0, 3, sedan_mp, FloatOps)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from conftest import vehicle
 from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.params import load_preset, with_overrides
-from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
+from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params, without_engine_drag
 
 
 PACEJKA_SET = load_preset("midsize-sedan-pacejka").pacejka.model_dump()
@@ -116,6 +116,9 @@ def test_nonlinear_tires_finite_and_bounded_full_steer(nonlinear_mp, dt, v0):
 
 
 def test_nonlinear_tires_outer_step_and_substep_independent(nonlinear_mp):
+    # in neutral: at this point (a_y ~10 m/s^2, past the peak) the pacejka hold's lag amplifies the
+    # drive force's share of the combined slip; the tolerance below is for the tire integration alone
+    nonlinear_mp = without_engine_drag(nonlinear_mp)
     controls = Controls(0.6, 0.0, 0.3)
     ref, _ = _run(nonlinear_mp, 5.0, controls, 0.01, 4.0)
     if nonlinear_mp.tire_code == 3.0:  # pacejka holds its slow part over 0.1 s blocks (integrate.HOLD_TIME):

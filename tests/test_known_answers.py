@@ -137,8 +137,8 @@ def test_coastdown_to_speed(sedan, sedan_mp):
 
 
 def test_stopping_distance_constant_brake_torque_no_resistance():
-    """No aero, no rolling: decel = T_b / (m r_w), distance v0^2 / (2 decel)."""
-    mp = vehicle(drag_coefficient=0.0, rolling_resistance=0.0, brake_torque=3000.0)
+    """No aero, no rolling, no engine drag: decel = T_b / (m r_w), distance v0^2 / (2 decel)."""
+    mp = vehicle(drag_coefficient=0.0, rolling_resistance=0.0, brake_torque=3000.0, engine_drag=None)
     decel = 3000.0 / (1500.0 * 0.33)
     assert decel < 0.9 * GRAVITY
     res = maneuvers.brake(mp, 25.0)

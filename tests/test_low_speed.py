@@ -19,8 +19,8 @@ REST = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
 def test_go_stop_hold_go(sedan_mp, dt):
     """Throttle 4 s, brake to a stop, hold 5 s on the brake (and on a 10 % uphill), restart."""
     def driver(t, s):
-        if t < 4.0:
-            return Controls(0.5, 0.0, 0.05)
+        if t < 4.0:  # 0.6: 0.55 of full-load torque on the 10 % climb (the load signal covers the drag first)
+            return Controls(0.6, 0.0, 0.05)
         if t < 12.0:
             return Controls(0.0, 0.6, 0.05)
         return Controls(0.5, 0.0, 0.05)

@@ -75,6 +75,7 @@ def test_presets_list_and_show_json(capsys):
 
 # the preset's shift schedule (GOOD itself is a file from before the schedule fields)
 SEDAN_SCHEDULE = textwrap.dedent('''
+    engine_drag = { rpm = [800, 2000, 4000, 6500], torque = [27.4, 32.9, 47.3, 74.1] }
     upshift_rpm_light = 2200.0
     upshift_rpm = 5980.0
     downshift_rpm_light = 1150.0

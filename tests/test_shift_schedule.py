@@ -31,12 +31,23 @@ def _hold(mp, speed: float, duration: float, road: Road = Road(), state: Vehicle
     return simulate(mp, state or _start(speed, mp), lambda t, s: Controls(*pedals(s), 0.0), duration, 0.1, road)
 
 
+def _torque_share(p, throttle):
+    """The share of full-load torque a throttle asks for, (u - r) / (1 - r), with r the throttle that
+    cancels the engine drag at the economy-upshift rpm (both tables read by hand)."""
+    rpm = p.shift_schedule().upshift_rpm_light
+    full = np.interp(rpm, p.torque_curve.rpm, p.torque_curve.torque)
+    drag = np.interp(rpm, p.engine_drag.rpm, p.engine_drag.torque)
+    r = drag / (full + drag)
+    return (throttle - r) / (1.0 - r)
+
+
 def test_thresholds_follow_the_formula(sedan, sedan_mp):
     s = sedan.shift_schedule()
     for u in (0.0, 0.2, 0.5, 0.7, 0.9, 0.95, 1.0):
         up, down = shift_thresholds(u, sedan_mp, FloatOps)
-        load = min(u / s.shift_load_throttle, 1.0)
-        kick = min(max((u - s.kickdown_throttle) / (1.0 - s.kickdown_throttle), 0.0), 1.0)
+        share = _torque_share(sedan, u)
+        load = min(max(share / s.shift_load_throttle, 0.0), 1.0)
+        kick = min(max((share - s.kickdown_throttle) / (1.0 - s.kickdown_throttle), 0.0), 1.0)
         assert up * RPM == pytest.approx(s.upshift_rpm_light + (s.upshift_rpm - s.upshift_rpm_light) * load * load)
         assert down * RPM == pytest.approx(s.downshift_rpm_light + (s.downshift_rpm - s.downshift_rpm_light) * kick)
 
@@ -62,7 +73,8 @@ def test_cruise_at_120_kmh_in_top_gear_below_3500_rpm(sedan_mp):
         end = tab["t"] > tab["t"][-1] - 10.0
         assert np.all(np.abs(tab["vx"][end] - v) < 0.3)
         assert set(tab["gear"][end]) <= {sedan_mp.top_gear + 1, sedan_mp.top_gear}  # 1-based in tables
-        assert np.all(tab["rpm"][end] <= 3500.0) and np.all(tab["throttle"][end] < 0.35)  # light load
+        assert np.all(tab["rpm"][end] <= 3500.0)
+        assert np.all(_torque_share(load_preset("midsize-sedan"), tab["throttle"][end]) < 0.35)  # light load
 
 
 @pytest.mark.parametrize("speed", [25.5, 28.0, 31.0, 34.0, 38.0])
@@ -83,10 +95,13 @@ def test_full_throttle_still_shifts_at_the_full_load_rpm(preset):
 
 
 def test_light_throttle_shifts_early(sedan, sedan_mp):
-    """Constant throttle 0.2 from rest: each upshift at the schedule's rpm for that throttle (economy)."""
+    """Constant throttle 0.3 from rest (a fifth of full-load torque): each upshift at the schedule's
+    rpm for that load (economy)."""
     s = sedan.shift_schedule()
-    expected = s.upshift_rpm_light + (s.upshift_rpm - s.upshift_rpm_light) * (0.2 / s.shift_load_throttle) ** 2
-    tab = simulate(sedan_mp, VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0), lambda t, st: Controls(0.2, 0.0, 0.0),
+    share = _torque_share(sedan, 0.3)
+    assert 0.18 < share < 0.22
+    expected = s.upshift_rpm_light + (s.upshift_rpm - s.upshift_rpm_light) * (share / s.shift_load_throttle) ** 2
+    tab = simulate(sedan_mp, VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0), lambda t, st: Controls(0.3, 0.0, 0.0),
                    60.0, 0.01)
     ups = np.flatnonzero(np.diff(tab["gear"]) > 0)
     assert len(ups) >= 3 and np.all(np.diff(tab["gear"]) >= 0)

@@ -95,6 +95,8 @@ def check_args(args: argparse.Namespace) -> None:
         if not (math.isfinite(value) and low <= value <= high) or (name in _POSITIVE and value == 0):
             raise InputError(f"maneuver {args.name}: {_flag(name)} must be a finite number in "
                              f"{'(' if name in _POSITIVE else '['}{low:g}, {high:g}]{_UNITS.get(name, '')}, got {value}")
+    if args.in_gear and args.name != "coastdown":
+        raise InputError(f"maneuver {args.name}: --in-gear does not apply (coastdown only)")
     for name in _NEEDS[args.name]:
         if getattr(args, name) is None:
             raise InputError(f"maneuver {args.name} needs {_flag(name)}")
@@ -135,7 +137,7 @@ def _run(args: argparse.Namespace, mp, params, road):
     if name == "brake":
         return maneuvers.brake(mp, args.speed, **common)
     if name == "coastdown":
-        return maneuvers.coastdown(mp, args.speed, to_speed=args.to or 0.0, **common)
+        return maneuvers.coastdown(mp, args.speed, to_speed=args.to or 0.0, in_gear=args.in_gear, **common)
     if name == "ramp-steer":
         return limit_maneuvers.ramp_steer(mp, args.speed, steer_rate_deg=args.steer_rate or 1.0, **common)
     if name == "brake-in-turn":
@@ -178,6 +180,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--frequency", type=float, help="Hz (sine-steer)")
     p.add_argument("--radius", type=float, help="m (steady-circle; brake-in-turn, default 100)")
     p.add_argument("--to", type=float, help="m/s, coast-down end speed (default: stop)")
+    p.add_argument("--in-gear", action="store_true", help="coastdown in gear, with the engine's drag (default: "
+                   "in neutral, road load only)")
     p.add_argument("--duration", type=float, help="s (step-steer default 6, accel default 60)")
     p.add_argument("--steer-rate", type=float, help="road-wheel deg/s (ramp-steer, default 1)")
     p.add_argument("--lateral-accel", type=float, help="m/s^2, the steady circle's (brake-in-turn, default 5)")

@@ -21,7 +21,7 @@ import numpy as np
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.errors import InputError
 from vdm_traffic.maneuvers import ManeuverResult, _check_positive, _speed_holder, _start, simulate
-from vdm_traffic.vehicle.state import GRAVITY, Controls, ModelParams, Road, VehicleState
+from vdm_traffic.vehicle.state import GRAVITY, Controls, ModelParams, Road, VehicleState, without_engine_drag
 
 DEG_PER_G = math.degrees(1.0) * GRAVITY  # rad/(m/s^2) -> deg/g
 FIT_MAX_LATERAL = 4.0  # m/s^2: the linear range of the ramp-steer fit ends here (or at half the maximum)
@@ -145,8 +145,11 @@ def brake_in_turn(mp: ModelParams, radius: float = 100.0, lateral_accel: float =
                   t_n: float = 1.0, after: float = 3.0) -> ManeuverResult:
     """ISO 7975 braking in a turn: drive the circle of `radius` [m] (left) at v0 = sqrt(a_y0 R) for
     `settle_time`, then release the throttle and hold the brake pedal (`brake` in [0, 1], or the
-    pedal giving `decel` [m/s^2] at v0), the steer held at its steady value; `after` s of braking."""
+    pedal giving `decel` [m/s^2] at v0), the steer held at its steady value; `after` s of braking.
+    Driven without engine braking (the clutch disengaged at brake onset): the pedal alone sets the
+    deceleration."""
     _check_positive(radius=radius, lateral_accel=lateral_accel, dt=dt, settle_time=settle_time)
+    mp = without_engine_drag(mp)
     v0 = math.sqrt(lateral_accel * radius)
     if brake is None:
         if decel is None or not decel > 0:

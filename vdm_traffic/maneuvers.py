@@ -20,7 +20,7 @@ from vdm_traffic.vehicle.dynamics import derivatives
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP
 from vdm_traffic.vehicle.model import step
-from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState
+from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState, without_engine_drag
 from vdm_traffic.errors import InputError
 from vdm_traffic.recording import motion_values
 from vdm_traffic.schema import MANEUVER_COLUMNS
@@ -270,12 +270,14 @@ def brake(mp: ModelParams, speed: float, dt: float = 0.01, road: Road = Road(), 
 
 
 def coastdown(mp: ModelParams, speed: float, to_speed: float = 0.0, dt: float = 0.01, road: Road = Road(),
-              max_duration: float = 3600.0) -> ManeuverResult:
-    """Throttle and brake released (clutch open) from `speed` until `to_speed` (default: stop)."""
+              max_duration: float = 3600.0, in_gear: bool = False) -> ManeuverResult:
+    """Throttle and brake released from `speed` until `to_speed` (default: stop): in neutral, as a
+    coast-down test is driven (SAE J2263: road load only), or in gear with the engine's drag."""
     _check_positive(speed=speed, dt=dt)
     if not 0.0 <= to_speed < speed:
         raise InputError(f"--to must be in [0, --speed), got {to_speed}")
-    tab = _to_speed(mp, speed, Controls(0.0, 0.0, 0.0), to_speed, dt, road, max_duration)
+    tab = _to_speed(mp if in_gear else without_engine_drag(mp), speed, Controls(0.0, 0.0, 0.0), to_speed, dt, road,
+                    max_duration)
     return ManeuverResult("coastdown", tab, _stop_summary(tab, speed, to_speed))
 
 

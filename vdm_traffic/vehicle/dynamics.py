@@ -65,10 +65,22 @@ def max_drive_force(vx: Any, gear: Any, mp: ModelParams, xp: Ops) -> Any:
     return mp.efficiency * ratio / mp.wheel_radius * full_load_torque(ratio * vx / mp.wheel_radius, mp, xp)
 
 
+def engine_drag_force(vx: Any, gear: Any, mp: ModelParams, xp: Ops) -> Any:
+    """Wheel force [N, >= 0] the closed-throttle engine brakes with: G T_drag(G v_x / r_w) / (eta r_w)
+    (power flows from the wheels to the engine, so the driveline's losses add to the drag); 0 in a
+    freewheeling first gear (`ModelParams.drag_ratios`)."""
+    ratio = xp.take(mp.ratios, gear)
+    return xp.take(mp.drag_ratios, gear) / (mp.efficiency * mp.wheel_radius) * xp.interp(
+        ratio * vx / mp.wheel_radius, mp.drag_omega, mp.drag_table, mp.drag_slope)
+
+
 class StepConstants(NamedTuple):
     """What `make_rates` needs that is fixed while controls and road are held (one outer step)."""
 
     drive_gain: Any  # u_t eta / r_w: F_drive = drive_gain * G * T_e, 1/m
+    drag_gain: Any  # (1 - u_t) / (eta r_w): the closed-throttle share of the drag, F = -drag_gain * G * T_drag, 1/m
+    engine_drag: bool  # some vehicle has an engine drag curve
+    drag_grip: Any  # mu m g cos(alpha) - F_brake, N: what the friction limit leaves to engine braking
     grip: Any  # mu m g cos(alpha), N: the friction limit of the longitudinal force
     resist: Any  # F_brake + F_roll + F_grade, N
     cf_delta: Any  # C_f delta, N
@@ -138,7 +150,9 @@ def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic:
     kickdown = mp.omega_down > mp.omega_down_light if xp is FloatOps else bool(
         np.any(np.asarray(mp.omega_down) > np.asarray(mp.omega_down_light)))
     return StepConstants(
-        drive_gain=c.throttle * mp.efficiency / mp.wheel_radius, grip=grip, resist=f_brake + f_roll + f_grade,
+        drive_gain=c.throttle * mp.efficiency / mp.wheel_radius,
+        drag_gain=(1.0 - c.throttle) / (mp.efficiency * mp.wheel_radius), engine_drag=_any(mp.drag_table),
+        drag_grip=grip - f_brake, grip=grip, resist=f_brake + f_roll + f_grade,
         cf_delta=mp.c_front * delta, bank_accel=GRAVITY * xp.sin(road.bank), rkin_per_v=xp.tan(delta) / mp.wheelbase,
         kinematic=kinematic, saturating=saturating, grip_front=grip * mp.lr / mp.wheelbase,
         grip_rear=grip * mp.lf / mp.wheelbase, f_brake=f_brake, f_roll=f_roll, f_grade=f_grade, omega_up=omega_up,
@@ -171,6 +185,8 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops, start: tuple | None =
     p = mp.kernel
     ratios, inv_rw, aero, v_blend, inv_blend = p.ratios, p.inv_wheel_radius, p.aero, p.blend_speed, p.inv_blend_width
     tq_w, tq_t, tq_s = p.torque_omega, p.torque_table, p.torque_slope
+    dr_w, dr_t, dr_s, dr_g, drag, engine_drag, drag_grip = p.drag_omega, p.drag_table, p.drag_slope, p.drag_ratios, \
+        k.drag_gain, k.engine_drag, k.drag_grip
     cf, cr, lf, lr, inv_m, inv_iz, inv_tau = p.c_front, p.c_rear, p.lf, p.lr, p.inv_mass, p.inv_inertia_z, p.inv_relax_time
     cfr_m, cross_m, cross_iz, rot_iz = p.cornering_per_mass, p.cross_per_mass, p.cross_per_inertia, p.rotation_per_inertia
     sat_mask, w_up, w_kick, kickdown = p.saturating, k.omega_up, k.omega_kickdown, k.kickdown
@@ -181,7 +197,12 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops, start: tuple | None =
     def rates(vx: Any, vy: Any, r: Any, gear: Any) -> Rates:
         ratio = take(ratios, gear)
         omega = ratio * vx * inv_rw  # engine speed if the clutch is closed; below idle the table gives T(idle)
-        f_drive = minimum(thr * ratio * interp(omega, tq_w, tq_t, tq_s), grip)
+        if engine_drag:  # part load affine in the throttle, between the full-load and the closed-throttle curve;
+            # brake and engine braking together stay within the friction limit
+            f_drive = maximum(minimum(thr * ratio * interp(omega, tq_w, tq_t, tq_s)
+                                      - drag * take(dr_g, gear) * interp(omega, dr_w, dr_t, dr_s), grip), -drag_grip)
+        else:
+            f_drive = minimum(thr * ratio * interp(omega, tq_w, tq_t, tq_s), grip)
         f_aero = aero * vx * vx
         f_x = f_drive - f_aero - resist
 

@@ -1,6 +1,9 @@
 """The automatic gearbox's shift schedule: load-dependent shift speeds with hysteresis.
 
-With u the throttle (held over an outer step, so the thresholds are constants of the step):
+With u the share of full-load torque the throttle asks for, u = (u_t - r) / (1 - r) (u_t the
+throttle, the engine's load signal; r = `ModelParams.drag_share`, the throttle that cancels the
+engine's drag at the economy-upshift rpm, 0 without engine drag), held over an outer step, so the
+thresholds are constants of the step:
     upshift above    w_up(u)   = w_up,light + (w_up,full - w_up,light) * min(u / u_load, 1)^2
     downshift below  w_down,light, or while the car loses speed (v_x' < 0)
                      w_down(u) = w_down,light + (w_down,full - w_down,light) * clip((u - u_kd) / (1 - u_kd), 0, 1)
@@ -23,9 +26,10 @@ from vdm_traffic.vehicle.state import ModelParams
 def shift_thresholds(throttle: Any, mp: ModelParams, xp: Any) -> tuple[Any, Any]:
     """(upshift, kickdown) engine speeds [rad/s] of the schedule at this throttle (the kickdown
     speed applies while the car loses speed, see `next_gear`)."""
-    load = xp.clip(throttle / mp.shift_load_throttle, 0.0, 1.0)
+    share = (throttle - mp.drag_share) / (1.0 - mp.drag_share)  # of full-load torque: the schedule's load axis
+    load = xp.clip(share / mp.shift_load_throttle, 0.0, 1.0)
     up = mp.omega_up_light + (mp.omega_up - mp.omega_up_light) * (load * load)
-    kick = xp.clip((throttle - mp.kickdown_throttle) / (1.0 - mp.kickdown_throttle), 0.0, 1.0)
+    kick = xp.clip((share - mp.kickdown_throttle) / (1.0 - mp.kickdown_throttle), 0.0, 1.0)
     return up, mp.omega_down_light + (mp.omega_down - mp.omega_down_light) * kick
 
 

@@ -3,8 +3,10 @@
 Longitudinal: the wheel force a wanted acceleration needs, from the model's own force terms
 (design note section 2),
     F = m a + F_aero + F_roll + F_grade,
-mapped to throttle through the full-load wheel force of the gear (F_drive = u_t F_max(v, gear)),
-or to brake through the full-brake force T_b / r_w. The friction limit is not applied: a demand
+mapped to throttle through the full-load wheel force of the gear and the closed-throttle engine
+drag, F_drive = u_t F_max(v, gear) - (1 - u_t) F_drag(v, gear), so u_t = (F + F_drag) / (F_max + F_drag);
+a force below -F_drag (more than engine braking gives) maps to brake through the full-brake force
+T_b / r_w: brake = (-F - F_drag) / (T_b / r_w). The friction limit is not applied: a demand
 beyond it shows as a control above 1.
 Lateral: the road-wheel angle for a yaw rate r at speed v. Kinematic bicycle (r = v tan(delta) / L):
     delta = atan(L r / v);
@@ -24,7 +26,7 @@ import math
 from typing import NamedTuple
 
 from vdm_traffic.vehicle.backend import FloatOps
-from vdm_traffic.vehicle.dynamics import max_drive_force
+from vdm_traffic.vehicle.dynamics import engine_drag_force, max_drive_force
 from vdm_traffic.vehicle.state import GRAVITY, Controls, ModelParams, Road
 
 V_STEER_MIN = 0.5  # m/s: below this the inverse steer is 0
@@ -56,13 +58,17 @@ def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float
     return mp.mass * accel + f_aero + f_roll + f_grade
 
 
-def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams) -> tuple[float, float]:
+def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams, drag: float | None = None
+                     ) -> tuple[float, float]:
     """(throttle, brake) giving wheel force `force` [N] at speed v in `gear`, not yet clipped to 1:
-    through the full-load wheel force, or the full-brake force (throttle 1 when no drive force exists)."""
-    if force >= 0.0:
-        drive_max = max_drive_force(v, gear, mp, FloatOps)
-        return (force / drive_max if drive_max > 0.0 else 1.0), 0.0
-    return 0.0, -force / mp.brake_force
+    through the full-load wheel force and the engine drag, or the full-brake force (throttle 1 when no
+    drive force exists). drag: F_drag [N] if the caller has it (`engine_drag_force`)."""
+    if drag is None:
+        drag = engine_drag_force(v, gear, mp, FloatOps)
+    if force >= -drag:
+        span = max_drive_force(v, gear, mp, FloatOps) + drag
+        return ((force + drag) / span if span > 0.0 else 1.0), 0.0
+    return 0.0, (-force - drag) / mp.brake_force
 
 
 def understeer_gradient(mp: ModelParams) -> float:

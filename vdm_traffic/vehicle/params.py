@@ -56,7 +56,8 @@ def _check_ranges(model: BaseModel, names) -> None:
 
 
 class TorqueCurve(_Frozen):
-    """Engine torque at full load: a table of points or a quadratic in engine speed.
+    """An engine torque over engine speed (the full-load curve, or the closed-throttle drag): a table
+    of points or a quadratic in engine speed.
 
     Table: ``rpm`` strictly increasing, ``torque`` in N m, linear in between, held
     constant outside. Quadratic: ``poly = [T0, T1, T2]`` with
@@ -64,7 +65,7 @@ class TorqueCurve(_Frozen):
     """
 
     rpm: list[float] | None = Field(None, description="engine speed points, rpm")
-    torque: list[float] | None = Field(None, description="full-load torque at those points, N m")
+    torque: list[float] | None = Field(None, description="torque at those points, N m")
     poly: list[float] | None = Field(None, description="[T0, T1, T2]: N m, N m s/rad, N m s^2/rad^2")
 
     @model_validator(mode="after")
@@ -161,6 +162,10 @@ class VehicleParams(_Frozen):
     idle_rpm: float = Field(ge=0, description="engine idle speed, rpm; below it the clutch slips (0 for an electric motor)")
     max_rpm: float = Field(gt=0, description="engine speed limit, rpm (fuel cut above)")
     torque_curve: TorqueCurve = Field(description="full-load engine torque")
+    engine_drag: TorqueCurve | None = Field(
+        None, description="closed-throttle (fuel cut) torque the engine takes from the driveline, N m over rpm, the "
+        "same forms as torque_curve (engine braking; docs/vehicle-model.md, Engine); default none: with the throttle "
+        "closed the driveline is disengaged")
     air_density: float = Field(1.225, gt=0, description="rho, kg/m^3")
     upshift_rpm: float | None = Field(
         None, gt=0, description="automatic upshift above this rpm at full load (throttle >= shift_load_throttle), "
@@ -267,6 +272,8 @@ class VehicleParams(_Frozen):
         data.update(frontal_area=self.area, cog_height=self.cog_height_m, track_width=self.track_width_m,
                     **self.shift_schedule()._asdict())
         data["torque_curve"] = self.torque_curve.model_dump(exclude_none=True)
+        if self.engine_drag is not None:
+            data["engine_drag"] = self.engine_drag.model_dump(exclude_none=True)
         return data
 
 

@@ -12,9 +12,11 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from vdm_traffic.vehicle.backend import table
+from vdm_traffic.vehicle.backend import FloatOps, table
 from vdm_traffic.vehicle.params import GRAVITY, RPM_TO_RAD_S, VehicleParams
 from vdm_traffic.vehicle.tire_params import FILLER, PacejkaParams
+
+NO_DRAG = table((0.0,), (0.0,))  # the drag table of an engine without engine braking (all zero)
 
 V_REST = 1e-6  # m/s: at or below this the vehicle is at rest (resistances can only hold it)
 V_SLIP_MIN = 0.1  # m/s: floor of the slip-angle denominator (the blend weight is ~0 there)
@@ -105,6 +107,11 @@ class ModelParams(NamedTuple):
     cog_height: Any = 0.55  # h, m (load transfer of fiala and pacejka)
     ackermann: Any = 0.0  # 1.0: Ackermann steering, 0.0: parallel
     track_width: Any = 1.6  # w, m (Ackermann geometry)
+    drag_omega: Any = NO_DRAG[0]  # closed-throttle drag torque table abscissae, rad/s (0 up to idle, see `drag_table`)
+    drag_table: Any = NO_DRAG[1]  # N m (>= 0: the torque the engine takes from the driveline)
+    drag_slope: Any = NO_DRAG[2]  # N m s/rad
+    drag_ratios: Any = (0.0,)  # total ratio per gear through which the drag reaches the wheels (0: freewheel)
+    drag_share: Any = 0.0  # r = T_drag / (T_full + T_drag) at the economy-upshift rpm: the pedal that cancels the drag
     pacejka: Any = FILLER  # PacejkaParams (a filler set that never acts unless tire_model is pacejka)
     kernel: Any = None  # KernelConstants: parameter-only constants of the substep (see `kernel_constants`)
 
@@ -135,6 +142,10 @@ class KernelConstants(NamedTuple):
     gear_down: Any
     omega_down_light: Any  # rad/s, the lugging limit
     saturating: Any
+    drag_omega: Any  # closed-throttle drag table (see ModelParams)
+    drag_table: Any
+    drag_slope: Any
+    drag_ratios: Any
 
 
 def kernel_constants(mp: ModelParams) -> KernelConstants:
@@ -147,11 +158,13 @@ def kernel_constants(mp: ModelParams) -> KernelConstants:
         inv_inertia_z=1.0 / iz, inv_relax_time=1.0 / mp.relax_time, cornering_per_mass=(cf + cr) / m,
         cross_per_mass=(cr * lr - cf * lf) / m, cross_per_inertia=(cr * lr - cf * lf) / iz,
         rotation_per_inertia=(cf * lf * lf + cr * lr * lr) / iz, gear_up=mp.gear_up, gear_down=mp.gear_down,
-        omega_down_light=mp.omega_down_light, saturating=mp.saturating,
+        omega_down_light=mp.omega_down_light, saturating=mp.saturating, drag_omega=mp.drag_omega,
+        drag_table=mp.drag_table, drag_slope=mp.drag_slope, drag_ratios=mp.drag_ratios,
     )
 
 
 FUEL_CUT_BAND = 0.002  # torque fades to zero over 0.2 % above max_rpm (a rev limiter without chatter)
+DRAG_COUPLING = 1.5  # engine speed / idle from which the closed-throttle drag reaches the wheels in full
 POLY_SAMPLES = 257  # points tabulating a quadratic torque curve (error < 1e-5 of the torque)
 
 
@@ -175,11 +188,44 @@ def torque_table(p: VehicleParams) -> tuple[tuple[float, ...], ...]:
     return table(tuple(ws) + (w_max * (1.0 + FUEL_CUT_BAND),), tuple(ts) + (0.0,))
 
 
+def drag_table(p: VehicleParams) -> tuple[tuple[float, ...], ...]:
+    """Closed-throttle drag torque as one piecewise-linear table in rad/s: 0 up to idle (the clutch or
+    torque converter slips, the engine idles on fuel and holds nothing), rising linearly to the curve
+    at DRAG_COUPLING x idle (clutch or converter lock-up closed), then the curve, held constant above
+    max rpm (friction does not stop at the fuel cut)."""
+    if p.engine_drag is None:
+        return NO_DRAG
+    w_idle, w_max = p.idle_rpm * RPM_TO_RAD_S, p.max_rpm * RPM_TO_RAD_S
+    w_full = DRAG_COUPLING * w_idle
+    curve = p.engine_drag
+    if curve.poly is not None:
+        inner = [w_full + (w_max - w_full) * i / (POLY_SAMPLES - 1) for i in range(POLY_SAMPLES)]
+    else:
+        inner = [w_full] + [r * RPM_TO_RAD_S for r in curve.rpm if w_full < r * RPM_TO_RAD_S]  # type: ignore[union-attr]
+    ws = ([w_idle] if w_full > w_idle else []) + inner
+    ts = ([0.0] if w_full > w_idle else []) + [max(curve.at_rad_s(w), 0.0) for w in inner]
+    return table(tuple(ws), tuple(ts))
+
+
+def _drag_share(omega: float, full: tuple, drag: tuple) -> float:
+    """T_drag / (T_full + T_drag) at engine speed omega [rad/s] (0 without engine drag)."""
+    t_full, t_drag = FloatOps.interp(omega, *full), FloatOps.interp(omega, *drag)
+    return t_drag / (t_full + t_drag) if t_drag > 0.0 else 0.0
+
+
+def without_engine_drag(mp: ModelParams) -> ModelParams:
+    """The vehicle in neutral: no engine braking (a coast-down test, SAE J2263)."""
+    mp = mp._replace(drag_omega=NO_DRAG[0], drag_table=NO_DRAG[1], drag_slope=NO_DRAG[2], drag_share=0.0)
+    return mp._replace(kernel=kernel_constants(mp))
+
+
 def compile_params(p: VehicleParams) -> ModelParams:
     """Derive the model constants of one vehicle."""
     schedule = p.shift_schedule()
     top = len(p.gear_ratios) - 1
     table_w, table_t, table_s = torque_table(p)
+    drag_w, drag_t, drag_s = drag_table(p)
+    ratios = tuple(g * p.final_drive for g in p.gear_ratios)
     mp = ModelParams(
         mass=p.mass,
         inertia_z=p.inertia_z,
@@ -195,7 +241,7 @@ def compile_params(p: VehicleParams) -> ModelParams:
         efficiency=p.drivetrain_efficiency,
         brake_force=p.brake_torque / p.wheel_radius,
         max_steer=p.max_steer_angle,
-        ratios=tuple(g * p.final_drive for g in p.gear_ratios),
+        ratios=ratios,
         top_gear=top,
         omega_idle=p.idle_rpm * RPM_TO_RAD_S,
         omega_max=p.max_rpm * RPM_TO_RAD_S,
@@ -219,6 +265,13 @@ def compile_params(p: VehicleParams) -> ModelParams:
         cog_height=p.cog_height_m,
         ackermann=1.0 if p.steering == "ackermann" else 0.0,
         track_width=p.track_width_m,
+        drag_omega=drag_w,
+        drag_table=drag_t,
+        drag_slope=drag_s,
+        # an automatic's first gear freewheels on the overrun (its one-way clutch, the D range)
+        drag_ratios=(0.0, *ratios[1:]) if len(ratios) > 1 else ratios,
+        drag_share=_drag_share(schedule.upshift_rpm_light * RPM_TO_RAD_S, (table_w, table_t, table_s),
+                               (drag_w, drag_t, drag_s)),
         pacejka=p.pacejka.numbers() if p.tire_model == "pacejka" and p.pacejka is not None else FILLER,
     )
     return mp._replace(kernel=kernel_constants(mp))
@@ -240,9 +293,9 @@ def stack_params(params: Sequence[ModelParams]) -> ModelParams:
     fields: dict[str, Any] = {}
     for name in ModelParams._fields[:-1]:
         values = [getattr(p, name) for p in params]
-        if name in ("ratios", "torque_table", "torque_slope"):
+        if name in ("ratios", "torque_table", "torque_slope", "drag_table", "drag_slope", "drag_ratios"):
             fields[name] = _pad_rows(values, extend_x=False)
-        elif name == "torque_omega":
+        elif name in ("torque_omega", "drag_omega"):
             fields[name] = _pad_rows(values, extend_x=True)
         elif name in ("gear_up", "gear_down"):
             fields[name] = _pad_rows(values, extend_x=False).astype(int)
