@@ -1,24 +1,42 @@
 """Longitudinal comfort of the driver (no SUMO): coast band, hysteresis between the pedals, jerk limit.
 
 Known answers from the road load written out here independently of the inverse model:
-coasting on a flat road decelerates at (0.5 rho A C_d v^2 + f_r m g) / m."""
+coasting in gear on a flat road decelerates at (0.5 rho A C_d v^2 + f_r m g + F_drag) / m, with the
+engine's drag F_drag = G T_drag(G v / r_w) / (eta r_w) read from the preset's table by hand."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from vdm_traffic.driver.driver import COSIM_LONGITUDINAL, DriverConfig
 from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command, shaped_demand
+from vdm_traffic.vehicle.params import load_preset
 from vdm_traffic.vehicle.state import GRAVITY, Road
 
 # the co-simulation's pedal logic without the PI part: the demand is the feedforward alone
 GAINS = LongitudinalGains(**{**COSIM_LONGITUDINAL, "kp": 0.0, "ki": 0.0, "max_jerk": None})
 
 
-def _coast_decel(mp, v):
-    return (mp.aero * v * v + mp.rolling * mp.mass * GRAVITY) / mp.mass
+SEDAN = load_preset("midsize-sedan")
+
+
+def _engine_drag(v, gear):
+    """F_drag [N] of the sedan in `gear` (index) at v: the table, faded in from 0 at idle to 1.5 x idle."""
+    p = SEDAN
+    ratio = p.gear_ratios[gear] * p.final_drive
+    rpm = ratio * v / p.wheel_radius * 60.0 / (2.0 * math.pi)
+    full = 1.5 * p.idle_rpm
+    torque = float(np.interp(max(rpm, full), p.engine_drag.rpm, p.engine_drag.torque))
+    torque *= min(max((rpm - p.idle_rpm) / (full - p.idle_rpm), 0.0), 1.0)
+    freewheel = gear == 0 and len(p.gear_ratios) > 1  # an automatic's first gear on the overrun
+    return 0.0 if freewheel else ratio * torque / (p.drivetrain_efficiency * p.wheel_radius)
+
+
+def _coast_decel(mp, v, gear=3):
+    return (mp.aero * v * v + mp.rolling * mp.mass * GRAVITY + _engine_drag(v, gear)) / mp.mass
 
 
 def _cmd(mp, v, accel, braking=False, gains=GAINS, gear=3):
@@ -29,7 +47,8 @@ def test_coast_band_leaves_small_decelerations_to_road_load(sedan_mp):
     v = 15.0
     a0 = _coast_decel(sedan_mp, v)
     band = COSIM_LONGITUDINAL["coast_band"]
-    assert 0.1 < a0 < 0.3  # a midsize sedan at 54 km/h: ~0.15 m/s^2 of rolling and air
+    assert 0.1 < a0 - _engine_drag(v, 3) / sedan_mp.mass < 0.3  # a midsize sedan at 54 km/h: ~0.15 m/s^2 of rolling and air
+    assert 0.35 < a0 < 0.5  # and ~0.28 m/s^2 of engine braking in 4th at 1,700 rpm
     for a in (-a0 - 0.01, -a0 - 0.5 * band, -a0 - band + 0.01):
         cmd = _cmd(sedan_mp, v, a)
         assert (cmd.throttle, cmd.brake, cmd.braking) == (0.0, 0.0, False)
@@ -43,16 +62,35 @@ def test_after_the_brake_the_throttle_waits_for_a_real_drive_demand(sedan_mp):
     v = 15.0
     a0 = _coast_decel(sedan_mp, v)
     band = COSIM_LONGITUDINAL["pedal_band"]
-    # braking, a demand just above coasting: the brake is released, the throttle stays off
+    # braking, a demand just above coasting: the brake is released, the throttle stays off, and the
+    # brake stays the pedal in use while the car coasts (the hysteresis holds until the throttle)
     for a in (-a0 + 0.01, -a0 + band - 0.01):
         cmd = _cmd(sedan_mp, v, a, braking=True)
-        assert (cmd.throttle, cmd.brake, cmd.braking) == (0.0, 0.0, False)
+        assert (cmd.throttle, cmd.brake, cmd.braking) == (0.0, 0.0, True)
     # a small deceleration demand still brakes while the brake is the pedal in use (no coast band then)
     assert _cmd(sedan_mp, v, -a0 - 0.05, braking=True).brake == pytest.approx(
         sedan_mp.mass * 0.05 / sedan_mp.brake_force, rel=1e-6)
-    assert _cmd(sedan_mp, v, -a0 + band + 0.05, braking=True).throttle > 0.0
-    # without the brake in use the same small drive demand opens the throttle at once
+    # less deceleration than the closed throttle gives, but no drive force: the car coasts on the drag
+    assert _cmd(sedan_mp, v, -a0 + band + 0.05, braking=True)[:2] == (0.0, 0.0)
+    # the throttle comes back for a drive force beyond m pedal_band (air and rolling overcome)
+    a_road = a0 - _engine_drag(v, 3) / sedan_mp.mass
+    assert _cmd(sedan_mp, v, -a_road + band - 0.01, braking=True)[:2] == (0.0, 0.0)
+    assert _cmd(sedan_mp, v, -a_road + band + 0.01, braking=True).throttle > 0.0
+    # without the brake in use a small demand above coasting opens the throttle at once
     assert _cmd(sedan_mp, v, -a0 + 0.05).throttle > 0.0
+
+
+def test_no_drive_coasts_instead_of_the_throttle_and_still_brakes(sedan_mp):
+    """Behind a braking leader (planner: Plan.coast) no drive force is applied; more deceleration
+    than coasting gives is still braked."""
+    v = 15.0
+    a0 = _coast_decel(sedan_mp, v)
+    for a in (-a0 + 0.05, 0.0, 1.0):
+        cmd = longitudinal_command(v, v, a, 3, 0.0, 0.1, sedan_mp, Road(), GAINS, accel_before=a, no_drive=True)
+        assert (cmd.throttle, cmd.brake) == (0.0, 0.0)
+    cmd = longitudinal_command(v, v, -a0 - 0.5, 3, 0.0, 0.1, sedan_mp, Road(), GAINS, accel_before=-a0 - 0.5,
+                               no_drive=True)
+    assert cmd.brake == pytest.approx(sedan_mp.mass * 0.5 / sedan_mp.brake_force, rel=1e-6)
 
 
 def test_low_speed_stops_with_the_brake_but_keeps_the_hysteresis(sedan_mp):

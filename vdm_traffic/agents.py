@@ -151,8 +151,10 @@ class DynamicEgo(_Agent):
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
         self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
         self.follow_rate = False  # the coming step's target is a rate (planner.Plan.rate; drive: feedforward only)
+        self.coast = False  # no drive force in the coming step (planner.Plan.coast)
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
         self.follow_then = math.nan  # m/s: SUMO's followSpeed for the ego at the last step's state (planner.follow_target)
+        self.leader_then = ("", math.nan)  # the leader's id and speed [m/s] at the last step (planner.plan)
         self.handover: Handover | None = None
         self.command: Command | None = None  # None: SUMO decides lanes and speed
         self._step_start: tuple | None = None  # (state, forces, controls, memory) before the last act
@@ -200,8 +202,8 @@ class DynamicEgo(_Agent):
         allowed = min(sumo.lane_max_speed(r.lane) * self.speed_factor, self.max_speed) if r.lane else math.inf
         p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
                  self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean,
-                 (self.follow_then, follow_now), allowed)
-        self.follow_then = follow_now
+                 (self.follow_then, follow_now), allowed, self.leader_then)
+        self.follow_then, self.leader_then = follow_now, (r.leader, r.leader_speed)
         self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
         self.v_curve = p.v_curve if math.isfinite(p.v_curve) else math.nan
         if cmd is not None:
@@ -211,6 +213,7 @@ class DynamicEgo(_Agent):
             if cmd.lane_change and p.memory.lane_change is not None:
                 self.command = cmd._replace(lane_change=0)  # started: once
         self.follow_rate = p.rate and self.v_target == p.v_target  # (not under a command's lower cap)
+        self.coast = p.coast
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
@@ -238,7 +241,7 @@ class DynamicEgo(_Agent):
             self.memory = self.memory._replace(throttle=c.throttle, brake=c.brake, steer=c.steer)
             return
         act = drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path, self.memory, self.mp, self.road,
-                    self.cfg, self.k_us, h, self.delay_line, self.follow_rate)
+                    self.cfg, self.k_us, h, self.delay_line, self.follow_rate, self.coast)
         self.memory, self.controls = act.memory, act.controls
 
     def begin_step(self) -> None:
@@ -321,8 +324,8 @@ class SumoDrivenEgo(_Agent):
         motion = MotionValues(
             x=x, y=y, yaw=r.yaw, vx=v, vy=0.0, yaw_rate=yaw_rate, ax=a, ay=ay, throttle=min(inv.throttle, 1.0),
             brake=min(inv.brake, 1.0), steer=inv.steer, delta=inv.wheel_angle, gear=gear + 1,
-            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=max(inv.force, 0.0),
-            f_brake=max(-inv.force, 0.0), f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
+            rpm=engine_rpm(mp.ratios[gear] * v / mp.wheel_radius, mp, FloatOps), f_drive=inv.force + inv.brake * mp.brake_force,
+            f_brake=inv.brake * mp.brake_force, f_aero=f_aero, f_roll=f_roll, f_grade=f_grade,
             f_yf=mp.mass * ay * mp.lr / mp.wheelbase, f_yr=mp.mass * ay * mp.lf / mp.wheelbase)
         return self._row(sumo, t, motion, False, False)
 

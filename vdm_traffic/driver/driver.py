@@ -161,11 +161,13 @@ def drive(
     dt: float,
     delay_line: deque | None = None,
     follow_rate: bool = False,
+    coast: bool = False,
 ) -> Actuation:
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
     to reach speed v_target [m/s] in time_to_target [s] and track `path`. `follow_rate`: v_target
     is a rate from the present speed, renewed every step (the curve cap's braking, `Plan.rate`),
-    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back."""
+    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back.
+    `coast`: no drive force (at most the closed throttle's; the brake if more is asked)."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
     x, y, yaw, vx, _, yaw_rate, _ = state
     preview_time, lateral_gains, steer_rate, d = _lateral_settings(cfg, mp)
@@ -205,7 +207,7 @@ def drive(
     # (the cap's 3.5 and 6.0 m/s^2 became 3.7-3.9 and 6.4)
     v_track = state.vx if follow_rate and state.vx > cfg.longitudinal.hold_speed else v_target
     lon = longitudinal_command(state.vx, v_track, accel, state.gear, memory.lon_integral, dt, mp, road,
-                               cfg.longitudinal, memory.accel, memory.braking)
+                               cfg.longitudinal, memory.accel, memory.braking, coast)
     wanted = lon.throttle, lon.brake, lat.steer
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(Controls(*wanted))

@@ -11,7 +11,8 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from vdm_traffic.vehicle.backend import rate_limit
+from vdm_traffic.vehicle.backend import FloatOps, rate_limit
+from vdm_traffic.vehicle.dynamics import engine_drag_force
 from vdm_traffic.vehicle.inverse import pedals_for_force, required_force
 from vdm_traffic.vehicle.state import ModelParams, Road
 
@@ -81,15 +82,19 @@ def longitudinal_command(
     gains: LongitudinalGains,
     accel_before: float = 0.0,
     braking: bool = False,
+    no_drive: bool = False,
 ) -> LongitudinalCommand:
     """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2];
     the commanded acceleration moves from `accel_before` by at most max_jerk * dt.
 
-    Coast band: a wheel force between -m coast_band and 0 (a deceleration a little beyond what
-    rolling, air and grade give) uses neither pedal above COAST_MIN_SPEED (below it the brake
+    Coast band: a wheel force between -F_drag - m coast_band and -F_drag (a deceleration a little
+    beyond what the closed throttle gives: engine drag, rolling, air and grade) uses neither pedal
+    above COAST_MIN_SPEED (below it the brake
     stops the car precisely: coasting there crept into a queue); the integral does not wind up
-    over it. Hysteresis: the brake, once applied, stays the pedal in use until drive force
-    is asked for, and the throttle follows only beyond m pedal_band (neither pedal in between)."""
+    over it. Hysteresis: the brake, once applied, stays the pedal in use until less than engine
+    braking is asked for, and the throttle follows only for a drive force beyond m pedal_band (neither
+    pedal in between: the car coasts on the engine's drag). no_drive: a drive force is not applied
+    (coasting instead), a braking demand is."""
     if v_target <= gains.hold_speed and v <= gains.hold_speed:
         return LongitudinalCommand(0.0, gains.hold_brake, 0.0, 0.0, True)  # stand still: hold, no creep
     error = v_target - v
@@ -99,21 +104,21 @@ def longitudinal_command(
         rate = gains.max_jerk * (3.0 if accel_target < -gains.hard_brake else 1.0)
         accel = rate_limit(accel_before, accel, rate * dt)
     force = required_force(v, accel, mp, road)
+    drag = engine_drag_force(v, gear, mp, FloatOps)  # N: what the closed throttle gives (0 without engine drag)
     coasting = False
     # wider at low speed (creeping up a queue: SUMO's wish steps by a few tenths; a driver rolls on the brake)
     slow = 1.0 - v / COAST_MIN_SPEED if v < COAST_MIN_SPEED and gains.pedal_band > 0.0 else 0.0  # (none for manoeuvres)
     band = mp.mass * (gains.pedal_band + LOW_SPEED_PEDAL_BAND * slow)
-    if braking:
-        if 0.0 <= force < band:  # released the brake; the throttle only for a real drive demand
-            force, coasting = 0.0, True
-    elif force < 0.0:
-        if v > COAST_MIN_SPEED and force > -mp.mass * gains.coast_band:
-            force, coasting = 0.0, True
-    throttle, brake = pedals_for_force(force, v, gear, mp)
-    if coasting:
-        throttle = 0.0
+    if no_drive and force >= -drag:
+        coasting = True
+    elif braking:
+        coasting = -drag <= force < band  # released the brake; the throttle only for a real drive demand
+    elif force < -drag:
+        coasting = v > COAST_MIN_SPEED and force > -drag - mp.mass * gains.coast_band
+    throttle, brake = (0.0, 0.0) if coasting else pedals_for_force(force, v, gear, mp, drag)
     saturated = throttle > 1.0 or brake > 1.0
     if not saturated and not coasting and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond
+    # the brake stays the pedal in use while the car coasts after it (the hysteresis holds until the throttle)
     return LongitudinalCommand(throttle if throttle < 1.0 else 1.0, brake if brake < 1.0 else 1.0, integral, accel,
-                               brake > 0.0)
+                               brake > 0.0 or (braking and coasting))

@@ -38,6 +38,7 @@ LOCK_EASE = 1.0  # m/s^2: above the speed its own turn allows at lock, the car s
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 STANDSTILL_GAP = 1.0  # m (beyond SUMO's minGap): a car at standstill this close to a standing leader waits
 STANDSTILL_LEADER_SPEED = 0.5  # m/s: a leader slower than this stands (or creeps)
+LEADER_BRAKING = 2.0  # m/s^2: a leader slowing harder than this brakes (Krauss' dawdling slows by <= sigma accel)
 CREEP_SPEED = 1.5  # m/s: a lane change SUMO waits for at standstill rolls on at this speed
 CREEP_ROOM = 2.0  # m of path, and of gap to a leader, the creep needs
 CREEP_END = 3.0  # m: this close to its lane's end the car is held there by SUMO
@@ -68,13 +69,15 @@ class Plan(NamedTuple):
     curve_limited: bool  # the driver slows below SUMO's wish for a curve ahead
     v_curve: float = float("inf")  # m/s, the speed the path allows at the end of the step
     rate: bool = False  # v_target is a rate from the present speed (drive: follow_rate), not a speed to hold
+    coast: bool = False  # no drive force in the coming step (closing in on a braking leader): at most coasting
 
 
 def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
          memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float,
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
          vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None,
-         follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf) -> Plan:
+         follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf,
+         leader_then: tuple[str, float] = ("", math.nan)) -> Plan:
     """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
 
     The speed to reach is SUMO's (next_target_speed), capped by the path's speed profile read
@@ -82,7 +85,9 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     cap never brakes harder than the vType's decel (SUMO itself may). `follow`: SUMO's followSpeed
     for the ego behind its leader at the state of the last step and now (nan: no leader; see
     follow_target). `allowed_speed`: the speed SUMO lets the ego drive on its lane, m/s (lane limit x
-    speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on)."""
+    speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on).
+    `leader_then`: the leader's id and speed [m/s] at the last step (a braking leader is not sped
+    up to)."""
     decel = min(cfg.curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt)
@@ -131,6 +136,14 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # hold (fed back as speed errors they came out k_p a dt stronger, or shaped as small errors weaker:
     # a dawdling SUMO's 1.95 m/s^2 became 1.71)
     rate = (capped and curve_limited) or (not curve_limited and at_bound and v_sumo > state.vx)
+    coast = (v_follow is not None and reading.leader == leader_then[0]
+             and reading.leader_speed < leader_then[1] - LEADER_BRAKING * dt)
+    if coast:
+        # behind a braking leader that binds SUMO's wish: Krauss alternates its bounds there (brake hard,
+        # accelerate for a few tenths of a second as the gap allows, brake again: the roundabout's entry);
+        # a driver seeing the brake lights keeps off the throttle (and brakes if SUMO asks for more)
+        if v_target > state.vx:
+            v_target, rate = state.vx, False
     if cfg.longitudinal.max_jerk is not None:
         v_target = land_on(v_target, allowed_speed, state.vx, memory.accel_ff, cfg.accel_filter_time,
                            cfg.longitudinal.max_jerk, dt)
@@ -145,7 +158,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
         # so SUMO moves it over at mid-change
         v_target, rate = min(CREEP_SPEED, state.vx + cf_accel * dt), False
-    return Plan(path, memory, v_target, curve_limited, v_curve, rate)
+    return Plan(path, memory, v_target, curve_limited, v_curve, rate, coast)
 
 
 def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMemory) -> bool:
