@@ -48,7 +48,8 @@ def test_thresholds_follow_the_formula(sedan, sedan_mp):
         share = _torque_share(sedan, u)
         load = min(max(share / s.shift_load_throttle, 0.0), 1.0)
         kick = min(max((share - s.kickdown_throttle) / (1.0 - s.kickdown_throttle), 0.0), 1.0)
-        assert up * RPM == pytest.approx(s.upshift_rpm_light + (s.upshift_rpm - s.upshift_rpm_light) * load * load)
+        economy = s.upshift_rpm_light + (s.upshift_rpm - s.upshift_rpm_light) * load * load
+        assert up * RPM == pytest.approx(economy if share > 0.0 else s.upshift_rpm)  # the overrun holds the gear
         assert down * RPM == pytest.approx(s.downshift_rpm_light + (s.downshift_rpm - s.downshift_rpm_light) * kick)
 
 
@@ -208,3 +209,17 @@ def test_old_files_load_with_a_sensible_default_schedule():
 def test_schedule_validation(overrides, message):
     with pytest.raises(InputError, match=message):
         with_overrides(load_preset("midsize-sedan"), overrides)
+
+
+def test_lifting_off_holds_the_gear_for_engine_braking(sedan_mp):
+    """Coasting from 15 m/s in 3rd (2,370 rpm, above the economy upshift): the gear is held (engine
+    braking), while the same speed at light throttle shifts up to 4th; without engine drag the old
+    schedule (economy upshift on lift-off) is kept."""
+    state = VehicleState(0.0, 0.0, 0.0, 15.0, 0.0, 0.0, 2)
+    coast = simulate(sedan_mp, state, lambda t, s: Controls(0.0, 0.0, 0.0), 3.0, 0.1)
+    assert set(coast["gear"]) == {3}  # 1-based
+    light = simulate(sedan_mp, state, lambda t, s: Controls(0.18, 0.0, 0.0), 3.0, 0.1)  # 7 % of full load
+    assert light["gear"][-1] == 4
+    no_drag = compile_params(with_overrides(load_preset("midsize-sedan"), {"engine_drag": None}))
+    plain = simulate(no_drag, state, lambda t, s: Controls(0.0, 0.0, 0.0), 3.0, 0.1)
+    assert plain["gear"][-1] == 4
