@@ -124,6 +124,15 @@ def test_the_supplement_replaces_estimates_and_feeds_the_others(tmp_path, capsys
     assert p2.mass == 1500.0 and p2.inertia_z == pytest.approx(DYN_INDEX * 1500 * LF * LR, rel=1e-6)
 
 
+def test_engine_drag_only_from_the_supplement(tmp_path, capsys):
+    """CARLA has no closed-throttle torque curve: none is written unless the supplement gives one."""
+    p, text, _ = _import(tmp_path, capsys, cd.defaults_09())
+    assert p.engine_drag is None and "engine_drag" not in text
+    p, text, _ = _import(tmp_path, capsys, cd.defaults_09(), "engine_drag = { rpm = [800, 4000], torque = [25.0, 45.0] }\n")
+    assert (p.engine_drag.rpm, p.engine_drag.torque) == ([800.0, 4000.0], [25.0, 45.0])
+    assert "# supplement" in next(ln for ln in text.splitlines() if ln.startswith("engine_drag"))
+
+
 @pytest.mark.parametrize("dump", [cd.defaults_09, cd.defaults_010], ids=["0.9", "0.10"])
 def test_the_imported_file_drives_a_manoeuvre(tmp_path, capsys, dump):
     _import(tmp_path, capsys, dump())
