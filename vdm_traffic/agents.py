@@ -18,8 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive
-from vdm_traffic.driver.planner import plan
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
+from vdm_traffic.driver.planner import plan, plan_settings
 from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.recording import motion_values
@@ -67,7 +67,7 @@ class RoadConditions:
         return grade + (slope - grade) * self.grade_gain
 
     def road(self, grade: float, edge: str) -> Road:
-        return Road(grade, self.bank.get(edge, 0.0), self.friction.get(edge, 0.0))
+        return _new_tuple(Road, (grade, self.bank.get(edge, 0.0), self.friction.get(edge, 0.0)))
 
 
 class EgoStatus(NamedTuple):
@@ -147,6 +147,8 @@ class DynamicEgo(_Agent):
         self.k_us = understeer_gradient(self.mp)
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
+        self._drive_settings = drive_settings(driver, self.mp, self.k_us)  # plan's and drive's reads, once
+        self._plan_settings = plan_settings(driver, self.mp)
         self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
         self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
@@ -172,6 +174,7 @@ class DynamicEgo(_Agent):
         sigma = min(max(sigma, 0.0), 0.9)
         self.cf_accel, self.cf_accel_mean = accel * (1.0 - sigma), accel * (1.0 - 0.5 * sigma)
         self.speed_factor, self.max_speed = sumo.speed_limits(self.id)
+        self._allowed: dict[str, float] = {}  # m/s per lane: the speed SUMO lets the ego drive there (static)
         self.forces = derivatives(self.state, self.controls, self.mp, self.road_conditions.road(self.grade, r.edge))[1]
         self.delay_line = delay_line_for(self.cfg)
         sumo.publish_speed(self.id, r.speed, 0.0)
@@ -187,7 +190,7 @@ class DynamicEgo(_Agent):
         if gone:
             return gone
         r = self.reading
-        if self._arrived(sumo, r):
+        if _arrives(self, sumo, r):
             return "arrived"
         self.road = self.road_conditions.road(self.grade, r.edge)
         cmd = self.command
@@ -197,20 +200,25 @@ class DynamicEgo(_Agent):
                                                 wish_strategic=bool(cmd.lane_change))
         follow_now = (sumo.follow_speed(self.id, self.state.vx, r.gap, r.leader_speed, r.leader) if r.leader
                       else math.nan)
-        allowed = min(sumo.lane_max_speed(r.lane) * self.speed_factor, self.max_speed) if r.lane else math.inf
-        p = plan(sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
-                 self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean,
-                 (self.follow_then, follow_now), allowed)
-        self.follow_then = follow_now
-        self.path, self.memory, self.v_target, self.curve_limited = p.path, p.memory, p.v_target, p.curve_limited
-        self.v_curve = p.v_curve if math.isfinite(p.v_curve) else math.nan
+        lane = r.lane
+        allowed = self._allowed.get(lane) if lane else math.inf
+        if allowed is None:
+            allowed = self._allowed[lane] = min(sumo.lane_max_speed(lane) * self.speed_factor, self.max_speed)
+        path, memory, v_plan, self.curve_limited, v_curve, rate = plan(
+            sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
+            self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean,
+            (self.follow_then, follow_now), allowed, self._plan_settings)
+        self.follow_then, self.path, self.memory = follow_now, path, memory
+        self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
+        v_target = v_plan
         if cmd is not None:
             # towards a lower cap at the comfortable curve deceleration, not in one step (a step target
             # makes the jerk-limited speed loop overshoot)
-            self.v_target = min(self.v_target, max(cmd.max_speed, self.state.vx - self.cfg.curve_decel * self.dt))
-            if cmd.lane_change and p.memory.lane_change is not None:
+            v_target = min(v_target, max(cmd.max_speed, self.state.vx - self.cfg.curve_decel * self.dt))
+            if cmd.lane_change and memory.lane_change is not None:
                 self.command = cmd._replace(lane_change=0)  # started: once
-        self.follow_rate = p.rate and self.v_target == p.v_target  # (not under a command's lower cap)
+        self.v_target = v_target
+        self.follow_rate = rate and v_target == v_plan  # (not under a command's lower cap)
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
@@ -237,18 +245,25 @@ class DynamicEgo(_Agent):
             c = self.controls = self.external
             self.memory = self.memory._replace(throttle=c.throttle, brake=c.brake, steer=c.steer)
             return
-        act = drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path, self.memory, self.mp, self.road,
-                    self.cfg, self.k_us, h, self.delay_line, self.follow_rate)
-        self.memory, self.controls = act.memory, act.controls
+        self.controls, self.memory, _ = drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path,
+                                              self.memory, self.mp, self.road, self.cfg, self.k_us, h, self.delay_line,
+                                              self.follow_rate, self._drive_settings)
 
     def begin_step(self) -> None:
         self._step_start = (self.state, self.forces, self.controls, self.memory)
 
     def act(self, sumo: Sumo, t: float) -> None:
-        self._step_start = (self.state, self.forces, self.controls, self.memory)  # begin_step inline
-        for j in range(self.control_steps):
-            self.decide(t, j)
-            self.state, self.forces = self.step_vehicle(self.state, self.controls, self.road)
+        state, road = self.state, self.road
+        self._step_start = (state, self.forces, self.controls, self.memory)  # begin_step inline
+        if self.control_steps == 1 and self.external is None:  # the default: decide(t, 0) inline (t + 0 h is t, h dt)
+            self.controls, self.memory, _ = drive(t, state, self.v_target, self.dt, self.path, self.memory, self.mp,
+                                                  road, self.cfg, self.k_us, self.dt, self.delay_line,
+                                                  self.follow_rate, self._drive_settings)
+            self.state, self.forces = self.step_vehicle(state, self.controls, road)
+        else:
+            for j in range(self.control_steps):
+                self.decide(t, j)
+                self.state, self.forces = self.step_vehicle(self.state, self.controls, road)
         self.push(sumo, t)
 
     def override(self, sumo: Sumo, t: float, controls: Controls) -> None:
@@ -266,19 +281,6 @@ class DynamicEgo(_Agent):
         d = self._per_step[1]
         sumo.move(self.id, x + d * math.cos(yaw), y + d * math.sin(yaw), yaw)  # front_from_cog inline
 
-    def _arrived(self, sumo: Sumo, r: EgoReading) -> bool:
-        """The front bumper reaches the end of the route within the next step (SUMO never ends a
-        moved vehicle's trip: the ego is removed and its last row is the one before the end)."""
-        path = self.path
-        if r.route_index < len(self.route) - 1 or path is None or sumo.lane_edge(path.lanes[-1]) != self.route[-1]:
-            return False
-        st = self.state
-        reach = ARRIVAL_MARGIN + st.vx * self.dt
-        if path.length - self.memory.s > 3.0 * reach:  # still far (memory.s is one step old): skip the projection
-            return False
-        front = front_from_cog(st.x, st.y, st.yaw, self.mp.cog_to_front)
-        return path.length - path.project(*front, self.memory.hint).s <= reach  # the next step would pass the end
-
     def snapshot(self) -> EgoSnapshot:
         return EgoSnapshot(self.state, self.forces, self.controls)
 
@@ -287,6 +289,20 @@ class DynamicEgo(_Agent):
         if self._step_start is None:
             return self.snapshot()
         return EgoSnapshot(*self._step_start[:3])
+
+
+def _arrives(ego: DynamicEgo, sumo: Sumo, r: EgoReading) -> bool:
+    """The front bumper reaches the end of the route within the next step (SUMO never ends a
+    moved vehicle's trip: the ego is removed and its last row is the one before the end)."""
+    path = ego.path
+    if r.route_index < len(ego.route) - 1 or path is None or sumo.lane_edge(path.lanes[-1]) != ego.route[-1]:
+        return False
+    st = ego.state
+    reach = ARRIVAL_MARGIN + st.vx * ego.dt
+    if path.length - ego.memory.s > 3.0 * reach:  # still far (memory.s is one step old): skip the projection
+        return False
+    front = front_from_cog(st.x, st.y, st.yaw, ego.mp.cog_to_front)
+    return path.length - path.project(*front, ego.memory.hint).s <= reach  # the next step would pass the end
 
 
 class SumoDrivenEgo(_Agent):

@@ -14,11 +14,11 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from vdm_traffic.driver.lateral import LateralGains, lateral_command
-from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED, LongitudinalGains, longitudinal_command, shaped_demand
-from vdm_traffic.driver.path import LanePath
+from vdm_traffic.driver.lateral import LateralConstants, LateralGains, lateral_command, lateral_constants
+from vdm_traffic.driver.longitudinal import (COAST_MIN_SPEED, LongitudinalCommand, LongitudinalGains,
+                                             longitudinal_command, shaped_demand)
+from vdm_traffic.driver.path import LanePath, Projection
 from vdm_traffic.driver.reference import DrivePath
-from vdm_traffic.vehicle.backend import rate_limit
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
@@ -147,6 +147,42 @@ class Actuation(NamedTuple):
     offset: float  # m, front-bumper offset from the reference (lane centre or lane-change profile)
 
 
+class DriveSettings(NamedTuple):
+    """What `drive()` reads of the driver's settings and the vehicle every control period, read once
+    per (driver, vehicle) by `drive_settings` and unpacked at once (a pydantic field read costs ~440
+    instructions, a NamedTuple's ~220, in CPython 3.11)."""
+
+    preview_time: float  # s
+    steer_rate: float  # 1/s
+    cog_to_front: float  # m
+    accel_filter_band: float  # m/s^2
+    accel_filter_time: float  # s
+    speed_time_constant: float  # s
+    hold_speed: float  # m/s
+    throttle_rate: float  # 1/s
+    brake_rate: float  # 1/s
+    longitudinal: LongitudinalGains
+    lateral: LateralGains
+    lateral_constants: LateralConstants  # of the lateral gains, the vehicle, k_us, tracked at the front bumper
+
+
+def drive_settings(cfg: DriverConfig, mp: ModelParams, k_us: float) -> DriveSettings:
+    return DriveSettings(cfg.preview_time, cfg.steer_rate, mp.cog_to_front, cfg.accel_filter_band,
+                         cfg.accel_filter_time, cfg.speed_time_constant, cfg.longitudinal.hold_speed,
+                         cfg.throttle_rate, cfg.brake_rate, cfg.longitudinal, cfg.lateral,
+                         lateral_constants(cfg.lateral, mp, k_us, mp.cog_to_front))
+
+
+_new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
+if DriverMemory._fields != ("lon_integral", "lat_integral", "throttle", "brake", "steer", "hint", "s", "lane_change",
+                            "last_lane_change_end", "wish", "wish_since", "accel", "v_intent", "braking", "accel_ff",
+                            "lc_from", "lc_started", "curve_limited"):  # drive() unpacks and builds it positionally
+    raise ImportError("driver.drive: DriverMemory changed its fields; update drive()")
+if (Projection._fields, LongitudinalCommand._fields) != (("s", "offset", "segment"),
+                                                        ("throttle", "brake", "integral", "accel", "braking")):
+    raise ImportError("driver.drive: Projection or LongitudinalCommand changed its fields; update drive()")
+
+
 def drive(
     t: float,
     state: VehicleState,
@@ -161,82 +197,68 @@ def drive(
     dt: float,
     delay_line: deque | None = None,
     follow_rate: bool = False,
+    settings: DriveSettings | None = None,
 ) -> Actuation:
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
     to reach speed v_target [m/s] in time_to_target [s] and track `path`. `follow_rate`: v_target
     is a rate from the present speed, renewed every step (the curve cap's braking, `Plan.rate`),
-    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back."""
+    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back.
+    `settings`: `drive_settings(cfg, mp, k_us)`, held by a caller that drives the same car every period."""
     # where the front bumper (the point SUMO measures) is relative to the reference path
-    x, y, yaw, vx, _, yaw_rate, _ = state
-    preview_time, lateral_gains, steer_rate, d = _lateral_settings(cfg, mp)
-    hint = memory.hint
+    x, y, yaw, vx, _, yaw_rate, gear = state
+    (lon_integral, lat_integral, throttle, brake, steer, hint, s, lc, last_lc_end, wish, wish_since, accel_before,
+     v_intent, braking, accel_ff, lc_from, lc_started, curve_limited) = memory  # in DriverMemory's order (checked)
+    (preview_time, steer_rate, d, band, filter_time, time_constant, hold_speed, throttle_rate, brake_rate, lon_gains,
+     lat_gains, lat_constants) = drive_settings(cfg, mp, k_us) if settings is None else settings
     if hint is not None and isinstance(path, DrivePath):
-        hint = path.node_hint(memory.s + vx * dt)  # the node spacing is 1 m: start where the bumper will be
-    proj = path.project(x + d * math.cos(yaw), y + d * math.sin(yaw), hint)  # front_from_cog inline
-    s, lc = proj.s, memory.lane_change
+        hint = path.node_hint(s + vx * dt)  # the node spacing is 1 m: start where the bumper will be
+    s, offset, segment = path.project(x + d * math.cos(yaw), y + d * math.sin(yaw), hint)  # front_from_cog inline
     s_ahead = s + vx * preview_time
     if lc is None:  # the lane-change terms are 0.0 (x - 0.0 is x; + 0.0 kept: it turns -0.0 into 0.0)
-        offset = proj.offset
         heading_error = math.remainder(yaw - path.heading(s), _TWO_PI)
         kappa = path.curvature(s_ahead) + 0.0
     else:
-        offset = proj.offset - lane_change_offset(lc, s)
+        offset = offset - lane_change_offset(lc, s)
         slope, _ = lane_change_slope_curvature(lc, s)
         heading_error = math.remainder(yaw - path.heading(s) - slope, _TWO_PI)
         kappa = path.curvature(s_ahead) + lane_change_slope_curvature(lc, s_ahead)[1]
 
-    lat = lateral_command(offset, heading_error, kappa, vx, yaw_rate, memory.lat_integral, dt, mp, lateral_gains, k_us,
-                          d)
+    steer_wanted, lat_integral_new = lateral_command(offset, heading_error, kappa, vx, yaw_rate, lat_integral, dt, mp,
+                                                     lat_gains, k_us, d, lat_constants)
     reach = time_to_target if time_to_target > dt else dt
-    accel = (v_target - state.vx) / reach
+    accel = (v_target - vx) / reach
     # small demands are low-passed (SUMO's wish jitters with its leader's dawdling, and a one-step
     # dead-beat demand against the actuators' lag rings); larger ones pass at once (safety), and so
     # does the speed profile's (smooth already: a lag would brake past a curve's speed)
-    band = cfg.accel_filter_band
-    if cfg.accel_filter_time > 0.0 and not memory.curve_limited and not follow_rate:
-        small = -band < accel < band and -band < memory.accel_ff < band
+    if filter_time > 0.0 and not curve_limited and not follow_rate:
+        small = -band < accel < band and -band < accel_ff < band
         # small errors closed over speed_time_constant, not in one step (shaped_demand: a lightly damped
         # loop otherwise); not when stopping or creeping: there SUMO's wish is followed closely
-        if state.vx > COAST_MIN_SPEED:
-            accel = shaped_demand(accel, reach, cfg.speed_time_constant, band)
+        if vx > COAST_MIN_SPEED:
+            accel = shaped_demand(accel, reach, time_constant, band)
         if small:
-            accel = memory.accel_ff + (accel - memory.accel_ff) * min(dt / cfg.accel_filter_time, 1.0)
+            gain = dt / filter_time  # min(., 1.0) inline
+            accel = accel_ff + (accel - accel_ff) * (gain if gain <= 1.0 else 1.0)
     # a rate's target is always a dt ahead: as a speed error the PI adds k_p a dt and a growing integral
     # (the cap's 3.5 and 6.0 m/s^2 became 3.7-3.9 and 6.4)
-    v_track = state.vx if follow_rate and state.vx > cfg.longitudinal.hold_speed else v_target
-    lon = longitudinal_command(state.vx, v_track, accel, state.gear, memory.lon_integral, dt, mp, road,
-                               cfg.longitudinal, memory.accel, memory.braking)
-    wanted = lon.throttle, lon.brake, lat.steer
+    v_track = vx if follow_rate and vx > hold_speed else v_target
+    throttle_wanted, brake_wanted, lon_integral, lon_accel, braking = longitudinal_command(
+        vx, v_track, accel, gear, lon_integral, dt, mp, road, lon_gains, accel_before, braking)
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
-        delay_line.append(Controls(*wanted))
-        wanted = delay_line.popleft()
-    throttle = rate_limit(memory.throttle, wanted[0], cfg.throttle_rate * dt)
-    brake = rate_limit(memory.brake, wanted[1], cfg.brake_rate * dt)
-    step, change = steer_rate * dt, wanted[2] - memory.steer  # rate_limit inline (the lateral part's last call)
-    steer = memory.steer + (-step if change < -step else step if change > step else change)
+        delay_line.append(_new_tuple(Controls, (throttle_wanted, brake_wanted, steer_wanted)))
+        throttle_wanted, brake_wanted, steer_wanted = delay_line.popleft()
+    # rate_limit inline, the three of them: previous + clip(wanted - previous, -step, step)
+    step, change = throttle_rate * dt, throttle_wanted - throttle
+    throttle = throttle + (-step if change < -step else step if change > step else change)
+    step, change = brake_rate * dt, brake_wanted - brake
+    brake = brake + (-step if change < -step else step if change > step else change)
+    step, change = steer_rate * dt, steer_wanted - steer
+    steer = steer + (-step if change < -step else step if change > step else change)
     # no integral action while the reference itself moves (lane change): it would wind up
-    lat_integral = memory.lat_integral if memory.lane_change is not None else lat.integral
-    new_memory = DriverMemory(lon.integral, lat_integral, throttle, brake, steer, proj.segment, proj.s,
-                              memory.lane_change, memory.last_lane_change_end, memory.wish, memory.wish_since,
-                              lon.accel, memory.v_intent, lon.braking, accel, memory.lc_from, memory.lc_started,
-                              memory.curve_limited)
-    return Actuation(Controls(throttle, brake, steer), new_memory, offset)
-
-
-_SETTINGS: dict[tuple[int, int], tuple] = {}  # (id(cfg), id(mp)) -> (cfg, mp, values)
-
-
-def _lateral_settings(cfg: DriverConfig, mp: ModelParams) -> tuple[float, LateralGains, float, float]:
-    """(preview_time, lateral gains, steer_rate, cog_to_front), read once per (driver, vehicle): a
-    pydantic field read costs ~440 instructions (CPython 3.11). The cache holds both: no id reuse."""
-    hit = _SETTINGS.get((id(cfg), id(mp)))
-    if hit is not None and hit[0] is cfg and hit[1] is mp:
-        return hit[2]
-    if len(_SETTINGS) >= 64:
-        _SETTINGS.clear()
-    values = (cfg.preview_time, cfg.lateral, cfg.steer_rate, mp.cog_to_front)
-    _SETTINGS[(id(cfg), id(mp))] = (cfg, mp, values)
-    return values
+    new_memory = _new_tuple(DriverMemory, (lon_integral, lat_integral if lc is not None else lat_integral_new,
+                                           throttle, brake, steer, segment, s, lc, last_lc_end, wish, wish_since,
+                                           lon_accel, v_intent, braking, accel, lc_from, lc_started, curve_limited))
+    return _new_tuple(Actuation, (_new_tuple(Controls, (throttle, brake, steer)), new_memory, offset))
 
 
 def delay_line_for(cfg: DriverConfig) -> deque | None:

@@ -46,6 +46,7 @@ def lateral_command(
     gains: LateralGains,
     understeer_gradient: float = 0.0,
     point_ahead: float | None = None,
+    constants: "LateralConstants | None" = None,
 ) -> LateralCommand:
     """Normalised steer for the offset of a tracked point `point_ahead` m ahead of the CoG
     (default: the front axle) [m, + = left of the path], heading error
@@ -56,9 +57,12 @@ def lateral_command(
     tracked point (d ahead of the CoG) on the path in steady cornering the body is not tangent
     to it: the point moves at (v_y + d r)/v_x to the body axis, so the heading error is
     -kappa (l_r + d - m l_f v^2 / (L C_r)) (Rajamani 2.27-2.28 with the steady axle forces);
-    the heading feedback acts on the deviation from that, not on the raw error."""
+    the heading feedback acts on the deviation from that, not on the raw error. `constants`:
+    `lateral_constants(gains, mp, understeer_gradient, point_ahead)`, computed once by a caller that
+    steers the same vehicle with the same gains every period (else here, per call)."""
     (k_integral, limit, rear_slip, lr_plus_d, wheelbase, k_heading, k_offset, soft_speed, k_yaw_damping,
-     max_steer, integral_zone) = _constants(gains, mp, understeer_gradient, point_ahead)
+     max_steer, integral_zone) = (lateral_constants(gains, mp, understeer_gradient, point_ahead)
+                                  if constants is None else constants)
     integral_term = k_integral * integral  # clip() inline: once per control step
     integral_term = -limit if integral_term < -limit else limit if integral_term > limit else integral_term
     steady_heading_error = -curvature * (lr_plus_d - rear_slip * v * v)
@@ -76,25 +80,29 @@ def lateral_command(
     return _new_tuple(LateralCommand, (-1.0 if steer < -1.0 else 1.0 if steer > 1.0 else steer, integral))
 
 
-_CONSTANTS: dict[tuple, tuple] = {}  # (id(gains), id(mp), understeer_gradient, point_ahead) -> (gains, mp, values)
-CACHE_SIZE = 64  # entries (vehicles x gains); emptied when full
+class LateralConstants(NamedTuple):
+    """What `lateral_command` reads from its gains and the vehicle (a pydantic field read costs ~440
+    instructions and a NamedTuple field ~220 in CPython 3.11, 17 of them per control period otherwise;
+    these are unpacked at once). l_r + d is the first sum of l_r + d - s v^2: the same number."""
+
+    k_integral: float  # rad/(m s)
+    integral_limit: float  # rad
+    rear_slip: float  # m l_f / (L C_r), s^2/m (0 without understeer feedforward)
+    lr_plus_d: float  # m, rear axle to the tracked point
+    wheelbase: float  # m
+    k_heading: float
+    k_offset: float  # 1/s
+    soft_speed: float  # m/s
+    k_yaw_damping: float  # s
+    max_steer: float  # rad
+    integral_zone: float  # m
 
 
-def _constants(gains: LateralGains, mp: ModelParams, understeer_gradient: float, point_ahead: float | None
-               ) -> tuple[float, ...]:
-    """What `lateral_command` reads from its gains and the vehicle, computed once per (gains, vehicle):
-    a pydantic field read costs ~440 instructions and a NamedTuple field ~220 (CPython 3.11), 17 of
-    them per control step otherwise. Keyed by identity (the cache holds both, so an id is not reused
-    while cached); the values are the same expressions: l_r + d is the first sum of l_r + d - s v^2."""
-    key = (id(gains), id(mp), understeer_gradient, point_ahead)
-    hit = _CONSTANTS.get(key)
-    if hit is not None and hit[0] is gains and hit[1] is mp:
-        return hit[2]
+def lateral_constants(gains: LateralGains, mp: ModelParams, understeer_gradient: float = 0.0,
+                      point_ahead: float | None = None) -> LateralConstants:
+    """`lateral_command`'s constants for these gains and this vehicle (point_ahead None: the front axle)."""
     rear_slip = mp.mass * mp.lf / (mp.wheelbase * mp.c_rear) if understeer_gradient else 0.0
     d = mp.lf if point_ahead is None else point_ahead
-    values = (gains.k_integral, gains.integral_limit, rear_slip, mp.lr + d, mp.wheelbase, gains.k_heading,
-              gains.k_offset, gains.soft_speed, gains.k_yaw_damping, mp.max_steer, gains.integral_zone)
-    if len(_CONSTANTS) >= CACHE_SIZE:
-        _CONSTANTS.clear()
-    _CONSTANTS[key] = (gains, mp, values)
-    return values
+    return LateralConstants(gains.k_integral, gains.integral_limit, rear_slip, mp.lr + d, mp.wheelbase,
+                            gains.k_heading, gains.k_offset, gains.soft_speed, gains.k_yaw_damping, mp.max_steer,
+                            gains.integral_zone)

@@ -70,11 +70,33 @@ class Plan(NamedTuple):
     rate: bool = False  # v_target is a rate from the present speed (drive: follow_rate), not a speed to hold
 
 
+class PlanSettings(NamedTuple):
+    """What `plan()` reads of the driver's settings and the vehicle every step, read once per (driver,
+    vehicle) by `plan_settings` (a pydantic field read costs ~440 instructions in CPython 3.11)."""
+
+    curve_decel: float  # m/s^2
+    max_jerk: float | None  # m/s^3 (the longitudinal gains')
+    accel_filter_time: float  # s
+    hold_speed: float  # m/s
+    cog_to_front: float  # m
+
+
+def plan_settings(cfg: DriverConfig, mp: ModelParams) -> PlanSettings:
+    return PlanSettings(cfg.curve_decel, cfg.longitudinal.max_jerk, cfg.accel_filter_time, cfg.longitudinal.hold_speed,
+                        mp.cog_to_front)
+
+
+_new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
+if DriverMemory._fields[12] != "v_intent" or DriverMemory._fields[17:] != ("curve_limited",):  # plan() builds it
+    raise ImportError("planner.plan: DriverMemory changed its fields; update plan()")
+
+
 def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
          memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams, t: float, dt: float,
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
          vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None,
-         follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf) -> Plan:
+         follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf,
+         settings: PlanSettings | None = None) -> Plan:
     """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
 
     The speed to reach is SUMO's (next_target_speed), capped by the path's speed profile read
@@ -82,23 +104,26 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     cap never brakes harder than the vType's decel (SUMO itself may). `follow`: SUMO's followSpeed
     for the ego behind its leader at the state of the last step and now (nan: no leader; see
     follow_target). `allowed_speed`: the speed SUMO lets the ego drive on its lane, m/s (lane limit x
-    speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on)."""
-    decel = min(cfg.curve_decel, cf_decel)
+    speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on). `settings`:
+    `plan_settings(cfg, mp)`, held by a caller that plans for the same car every step."""
+    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front = (plan_settings(cfg, mp) if settings is None
+                                                                          else settings)
+    decel = min(curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt)
-    v = state.vx if state.vx > 0.0 else 0.0
-    v_sumo = next_target_speed(reading.v_desired, speed_in_last_step, state.vx, cf_accel, cf_decel, dt,
-                               cf_accel_mean)
-    at_bound = wish_bound(reading.v_desired, speed_in_last_step, cf_accel, cf_decel, dt) != 0  # a rate, not a target
-    v_follow = follow_target(reading.v_desired, speed_in_last_step, state.vx, follow[0], follow[1], cf_accel,
-                             cf_decel, dt, cf_accel_mean)
+    vx, v_wanted = state.vx, reading.v_desired  # (read once: a NamedTuple field read costs ~220 instructions)
+    v = vx if vx > 0.0 else 0.0
+    v_sumo = next_target_speed(v_wanted, speed_in_last_step, vx, cf_accel, cf_decel, dt, cf_accel_mean)
+    at_bound = wish_bound(v_wanted, speed_in_last_step, cf_accel, cf_decel, dt) != 0  # a rate, not a target
+    v_follow = follow_target(v_wanted, speed_in_last_step, vx, follow[0], follow[1], cf_accel, cf_decel, dt,
+                             cf_accel_mean)
     if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now
         v_sumo, at_bound = v_follow
     v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
     if isinstance(path, DrivePath):  # the body from the CoG to the front bumper is in what it allows
-        v_here = min(path.speed(s_end), path.speed(s_end - mp.cog_to_front))
+        v_here = min(path.speed(s_end), path.speed(s_end - cog_to_front))
         v_lead = path.speed(s_end + PROFILE_LEAD * v)
         # the speed read PROFILE_LEAD ahead is due then, not by the end of this step: on the profile's
         # braking ramp that asks for the ramp's own deceleration (curve_decel), not a step to it
@@ -117,24 +142,24 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # a late-seen curve (a path rebuilt with a tighter line: firm, not harsh); too fast for firm braking
     # to reach the curve's speed in time (above the profile braked at that rate, e.g. inserted by SUMO
     # just before a corner): as hard as the vType's decel allows, until firm braking will do
-    late = state.vx > path.firm_speed(s_end) if isinstance(path, DrivePath) else False
+    late = vx > path.firm_speed(s_end) if isinstance(path, DrivePath) else False
     firm = cf_decel if late else CURVE_BRAKE_MAX * decel
-    floor = state.vx - min(cf_decel, firm) * dt
+    floor = vx - min(cf_decel, firm) * dt
     capped = v_curve < floor
     if capped:
         v_curve = floor
     curve_limited = v_curve < v_sumo
     if curve_limited != memory.curve_limited or intent != memory.v_intent:  # one copy per step, not two
-        memory = memory._replace(curve_limited=curve_limited, v_intent=intent)
+        # _replace(v_intent=intent, curve_limited=curve_limited) positionally (the fields' order checked at import)
+        memory = _new_tuple(DriverMemory, (*memory[:12], intent, *memory[13:17], curve_limited))
     v_target = v_curve if curve_limited else v_sumo
     # the cap's braking, and SUMO accelerating at its bound: rates from the present speed, not speeds to
     # hold (fed back as speed errors they came out k_p a dt stronger, or shaped as small errors weaker:
     # a dawdling SUMO's 1.95 m/s^2 became 1.71)
-    rate = (capped and curve_limited) or (not curve_limited and at_bound and v_sumo > state.vx)
-    if cfg.longitudinal.max_jerk is not None:
-        v_target = land_on(v_target, allowed_speed, state.vx, memory.accel_ff, cfg.accel_filter_time,
-                           cfg.longitudinal.max_jerk, dt)
-    if (state.vx <= cfg.longitudinal.hold_speed and reading.gap < STANDSTILL_GAP
+    rate = (capped and curve_limited) or (not curve_limited and at_bound and v_sumo > vx)
+    if max_jerk is not None:
+        v_target = land_on(v_target, allowed_speed, vx, memory.accel_ff, accel_filter_time, max_jerk, dt)
+    if (vx <= hold_speed and reading.gap < STANDSTILL_GAP
             and reading.leader_speed < STANDSTILL_LEADER_SPEED):
         # at standstill close behind a leader that (nearly) stands: SUMO's safe speed nudges the car a
         # few centimetres each time the leader rolls a little (0.1 m/s for a step: a throttle pulse, then
@@ -144,8 +169,8 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
         # so SUMO moves it over at mid-change
-        v_target, rate = min(CREEP_SPEED, state.vx + cf_accel * dt), False
-    return Plan(path, memory, v_target, curve_limited, v_curve, rate)
+        v_target, rate = min(CREEP_SPEED, vx + cf_accel * dt), False
+    return _new_tuple(Plan, (path, memory, v_target, curve_limited, v_curve, rate))
 
 
 def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMemory) -> bool:
@@ -161,7 +186,6 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
     v = state.vx if state.vx > 0.0 else 0.0
     need = lookahead(v, decel)
     ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
-    front = _Front(state, mp)  # computed only when a path is (re)built
     lc = memory.lane_change
     if lc is not None and lc.done(memory.s):
         memory = memory._replace(lane_change=None, last_lane_change_end=t)
@@ -170,8 +194,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
         # SUMO still has the ego on the lane it leaves and a change now would be blocked (a car
         # alongside, no gap; SUMO changes lanes only into a gap): back to the lane it leaves, the
         # same way (SUMO asks again when there is a gap, after the cooldown)
-        path, memory = _change_to(net, ego_id, route, r, r.lane, None, path, memory, front.xy, cfg, mp, decel,
-                                  width, v, ahead)
+        path, memory = _change_to(net, ego_id, route, r, r.lane, None, path, memory, _front(state, mp), cfg, mp,
+                                  decel, width, v, ahead)
         return path, memory._replace(last_lane_change_end=t), True
     on_normal_lane = bool(r.lane) and not r.lane.startswith(":")
     wish = r.lane_change_wish
@@ -190,13 +214,14 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
             if r.wish_strategic or (keeps_route(best, r.lane, target_lane, ahead)
                                     and discretionary_ok(memory, cfg, target_lane, t, path, v)):
                 path, memory = _change_to(net, ego_id, route, r, target_lane, best.get(target_lane), path, memory,
-                                          front.xy, cfg, mp, decel, width, v, ahead)
+                                          _front(state, mp), cfg, mp, decel, width, v, ahead)
                 memory, fresh = memory._replace(lc_from=r.lane, lc_started=t), True
         elif path is None or (on_normal_lane and net.lane_edge(r.lane) not in path.edges):
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
             raw = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
-            path = reference_path(net, raw, front.xy, "here", cfg, decel, width, v, **_body(mp))
-            memory, fresh = _on(path, front.xy, memory, max(r.lane_pos, 0.0)), True
+            front = _front(state, mp)
+            path = reference_path(net, raw, front, "here", cfg, decel, width, v, **_body(mp))
+            memory, fresh = _on(path, front, memory, max(r.lane_pos, 0.0)), True
     if not fresh and path is not None and memory.hint is not None:
         remaining = path.length - memory.s
         if remaining < need and net.lane_edge(path.lanes[-1]) != route[-1]:
@@ -209,8 +234,9 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
                             behind=path.lanes[first:here])
             previous = path if isinstance(path, DrivePath) else None
             old_offset = path.offset_at(memory.s) if previous is not None else 0.0
-            path = reference_path(net, raw, front.xy, old_offset, cfg, decel, width, v, previous, start, **_body(mp))
-            memory, fresh = _on(path, front.xy, memory, memory.s - start), True
+            front = _front(state, mp)
+            path = reference_path(net, raw, front, old_offset, cfg, decel, width, v, previous, start, **_body(mp))
+            memory, fresh = _on(path, front, memory, memory.s - start), True
     if path is None:
         raise SumoError(f"ego {ego_id!r}: no reference path")
     return path, memory, fresh
@@ -240,18 +266,9 @@ def _body(mp: ModelParams) -> dict[str, float]:
             "max_curvature": full_lock_curvature(mp.wheelbase, mp.max_steer)}
 
 
-class _Front:
-    """The front bumper's position, computed when first asked for."""
-
-    def __init__(self, state: VehicleState, mp: ModelParams) -> None:
-        self._state, self._mp, self._xy = state, mp, None
-
-    @property
-    def xy(self) -> tuple[float, float]:
-        if self._xy is None:
-            st = self._state
-            self._xy = front_from_cog(st.x, st.y, st.yaw, self._mp.cog_to_front)
-        return self._xy
+def _front(state: VehicleState, mp: ModelParams) -> tuple[float, float]:
+    """The front bumper's position (computed only when a path is (re)built: no object per step)."""
+    return front_from_cog(state.x, state.y, state.yaw, mp.cog_to_front)
 
 
 def _on(path: "DrivePath", front: tuple[float, float], memory: DriverMemory, s_guess: float) -> DriverMemory:

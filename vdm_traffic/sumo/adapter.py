@@ -71,6 +71,27 @@ def lane_change_wish(left: int, right: int) -> tuple[int, bool, bool]:
 
 
 TRACI_ERRORS = (libsumo.TraCIException, traci.connection.TraCIException)  # per-call errors of either client
+# libsumo's per-step calls whose Python wrapper only passes its arguments on (`def getSpeed(vehID): return
+# _libsumo.vehicle_getSpeed(vehID)`, libsumo 1.28; getLeader's turns ("", -1) into None, which `read` treats alike)
+_DIRECT = {"vehicle": ("getPosition3D", "getLaneID", "getLeader", "getSpeed", "getLaneChangeState", "getAngle",
+                       "getAcceleration", "getLaneIndex", "getLanePosition", "getLateralLanePosition", "getRoadID",
+                       "getSlope", "getSpeedWithoutTraCI", "getRouteIndex", "moveToXY", "setPreviousSpeed",
+                       "getFollowSpeed", "getDecel", "getIDList"),
+           "simulation": ("getTime", "getCollisions", "getDepartedIDList", "getArrivedIDList",
+                          "getStartingTeleportIDList")}
+
+
+class _Direct:
+    """A libsumo domain with the per-step calls of `_DIRECT` bound to the C functions its wrappers call (a
+    Python frame less per call, and no *args/**kwargs packing for some); every other name is the domain's."""
+
+    def __init__(self, domain: Any, name: str) -> None:
+        self._domain = domain
+        for call in _DIRECT[name]:
+            setattr(self, call, getattr(libsumo._libsumo, f"{name}_{call}", None) or getattr(domain, call))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._domain, name)
 
 
 def start_sumo(args: Sequence[str], gui: bool = False, label: str = "vdm") -> "Sumo":
@@ -94,7 +115,8 @@ class SumoSession(SumoNetwork):
     def __init__(self, sim: Any, owned: bool = False) -> None:
         super().__init__(sim)
         self._sim = sim
-        self._v = sim.vehicle
+        self._v = _Direct(sim.vehicle, "vehicle") if sim is libsumo else sim.vehicle
+        self._simulation = _Direct(sim.simulation, "simulation") if sim is libsumo else sim.simulation
         self._error = TRACI_ERRORS
         self._seen_collisions: set[tuple[str, str]] = set()
         self._listeners: list[int] = []
@@ -149,7 +171,7 @@ class SumoSession(SumoNetwork):
 
     @property
     def time(self) -> float:
-        return self._sim.simulation.getTime()
+        return self._simulation.getTime()
 
     def step(self) -> None:
         """Advance one step (the step listeners run at its end)."""
@@ -161,7 +183,7 @@ class SumoSession(SumoNetwork):
 
     def events(self) -> StepEvents:
         """Who departed, arrived and started a teleport in the step just run, and its new collisions."""
-        sim = self._sim.simulation
+        sim = self._simulation
         collisions = []
         for c in sim.getCollisions():  # SUMO repeats a collision record every step: report it once
             key = (c.collider, c.victim)

@@ -16,7 +16,9 @@ vehicle's parameters as plain numbers, and emits one straight-line Python functi
 
 Arithmetic on two parameters folds to a constant during the trace; every other operation is
 emitted exactly as `FloatOps` performs it, in the same order, so the kernel's results are
-bit-identical to the generic float path (tested). Physics is still written once.
+bit-identical to the generic float path (tested). Physics is still written once. The math
+functions, tables and constructors the kernel calls are default arguments (locals, not global
+look-ups in the substep loop).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from __future__ import annotations
 from bisect import bisect_right
 import itertools
 import math
+import re
 from typing import Any, Callable
 
 from vdm_traffic.vehicle.backend import FloatOps
@@ -258,6 +261,10 @@ def _source(params: ModelParams, kinematic: bool, packed: bool = False) -> tuple
                "_tuple_new(_Forces, (" + ", ".join(em.ref(f, em.names) for f in forces) + "))")
     namespace = dict(_GLOBALS)
     namespace.update({name: value for name, value in em.constants.values()})
+    # the functions, tables and constructors it reads as defaults: locals (LOAD_FAST), not global look-ups
+    words = set(re.findall(r"\w+", "\n".join(src[1:])))
+    used = [name for name in namespace if name in words]
+    src[0] = src[0][:-2] + "".join(f", {name}={name}" for name in used) + "):"
     return "\n".join(src) + "\n", namespace
 
 
