@@ -69,3 +69,28 @@ def test_lazy_grids_answer_like_a_circle():
     assert abs(path.curvature(40.0) - 1.0 / r) < 1e-4
     assert abs(path.heading(40.0) - 40.0 / r) < 1e-3
     assert abs(path.speed_cap(50.0, 4.0, 2.5) - math.sqrt(4.0 * r)) < 0.05
+
+
+def test_grid_line_lookups_are_linear_interpolation():
+    """DrivePath's per-step lookups (written out in `GridLine`, no shared helper) agree with numpy's
+    linear interpolation, clamp to the end values beyond the ends, and give `_grid`'s bits."""
+    from vdm_traffic.driver.reference import DrivePath
+
+    rng = np.random.default_rng(11)
+    n, s0, h = 40, 12.5, 1.0
+    x = np.cumsum(np.full(n, h))
+    y = np.cumsum(rng.normal(0.0, 0.02, n))
+    path = DrivePath(("a_0",), (0.0,), s0, h, x, y, np.zeros(n))
+    path.profile = list(rng.uniform(5.0, 30.0, n))
+    path.firm_profile = list(rng.uniform(5.0, 30.0, n))
+    nodes = s0 + h * np.arange(n)
+    queries = np.concatenate([rng.uniform(s0 - 5.0, nodes[-1] + 5.0, 200), nodes, [s0 - 1e-9, nodes[-1] + 1e-9]])
+    for name, values in (("heading", path._heading), ("curvature", path._curvature), ("speed", path.profile),
+                         ("firm_speed", path.firm_profile)):
+        lookup = getattr(path, name)
+        got = [lookup(float(s)) for s in queries]
+        assert np.allclose(got, np.interp(queries, nodes, values), rtol=0.0, atol=1e-12), name
+        assert _same_bits(got, [path._grid(values, float(s)) for s in queries]), name
+    assert [path.node_hint(s) for s in (s0 - 3.0, s0, s0 + 2.5, nodes[-1], nodes[-1] + 9.0)] == [0, 0, 2, n - 2, n - 2]
+    bare = DrivePath(("a_0",), (0.0,), s0, h, x, y, np.zeros(n))
+    assert bare.speed(20.0) == math.inf and bare.firm_speed(20.0) == math.inf

@@ -182,8 +182,9 @@ class DynamicEgo(_Agent):
 
     def after_step(self, sumo: Sumo) -> None:
         """Publish the true speed and acceleration of the step just run: followers react to it."""
-        sumo.publish_speed(self.id, self.state.vx, self.forces.ax)
-        self.speed_in_last_step, self.published_speed = self.published_speed, self.state.vx
+        vx = self.state.vx
+        sumo.publish_speed(self.id, vx, self.forces.ax)
+        self.speed_in_last_step, self.published_speed = self.published_speed, vx
 
     def before_step(self, sumo: Sumo, t: float) -> str | None:
         gone = self._read(sumo, t, motion=False)

@@ -79,11 +79,13 @@ class PlanSettings(NamedTuple):
     accel_filter_time: float  # s
     hold_speed: float  # m/s
     cog_to_front: float  # m
+    lane_change_confirm: float  # s
+    lane_change_min_speed: float  # m/s
 
 
 def plan_settings(cfg: DriverConfig, mp: ModelParams) -> PlanSettings:
     return PlanSettings(cfg.curve_decel, cfg.longitudinal.max_jerk, cfg.accel_filter_time, cfg.longitudinal.hold_speed,
-                        mp.cog_to_front)
+                        mp.cog_to_front, cfg.lane_change_confirm, cfg.lane_change_min_speed)
 
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
@@ -106,11 +108,11 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     follow_target). `allowed_speed`: the speed SUMO lets the ego drive on its lane, m/s (lane limit x
     speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on). `settings`:
     `plan_settings(cfg, mp)`, held by a caller that plans for the same car every step."""
-    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front = (plan_settings(cfg, mp) if settings is None
-                                                                          else settings)
+    settings = plan_settings(cfg, mp) if settings is None else settings
+    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _ = settings
     decel = min(curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
-                                       vehicle_width, dt)
+                                       vehicle_width, dt, settings)
     vx, v_wanted = state.vx, reading.v_desired  # (read once: a NamedTuple field read costs ~220 instructions)
     v = vx if vx > 0.0 else 0.0
     v_sumo = next_target_speed(v_wanted, speed_in_last_step, vx, cf_accel, cf_decel, dt, cf_accel_mean)
@@ -182,7 +184,8 @@ def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMe
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
                  memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams,
-                 t: float, decel: float, width: float, dt: float) -> tuple[LanePath, DriverMemory, bool]:
+                 t: float, decel: float, width: float, dt: float, settings: PlanSettings
+                 ) -> tuple[LanePath, DriverMemory, bool]:
     v = state.vx if state.vx > 0.0 else 0.0
     need = lookahead(v, decel)
     ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
@@ -204,8 +207,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
     fresh = False
     if memory.lane_change is None:
         target = r.lane_index + wish
-        confirmed = r.wish_urgent or t - memory.wish_since >= cfg.lane_change_confirm
-        moving = r.wish_strategic or state.vx >= cfg.lane_change_min_speed
+        confirmed = r.wish_urgent or t - memory.wish_since >= settings.lane_change_confirm
+        moving = r.wish_strategic or state.vx >= settings.lane_change_min_speed
         if (wish and confirmed and moving and on_normal_lane
                 and t - memory.last_lane_change_end >= cfg.lane_change_cooldown
                 and 0 <= target < net.edge_lane_count(r.edge)):

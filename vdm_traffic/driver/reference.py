@@ -37,6 +37,7 @@ from typing import Sequence
 import numpy as np
 from scipy.linalg import solveh_banded
 
+from vdm_traffic.driver.grid_line import GridLine
 from vdm_traffic.driver.path import LanePath, unwrap
 
 STEP = 1.0  # m, node spacing of the reference path
@@ -220,9 +221,9 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
     return np.clip(d, lo, hi)
 
 
-class DrivePath(LanePath):
+class DrivePath(GridLine, LanePath):
     """A reference path from smoothed nodes; the interface of `LanePath` (project, point,
-    heading, curvature, lane_at, speed lookups), with s the centreline's arc length."""
+    heading, curvature, lane_at, speed lookups: `GridLine`'s), with s the centreline's arc length."""
 
     def __init__(self, lanes: Sequence[str], lane_starts: Sequence[float], s0: float, h: float,
                  x: np.ndarray, y: np.ndarray, offsets: np.ndarray) -> None:
@@ -246,50 +247,6 @@ class DrivePath(LanePath):
         self._caps = {}
         self.profile: list[float] | None = None  # m/s per node, the speed the path allows (set by the planner)
         self.firm_profile: list[float] | None = None  # m/s per node, the fastest from which firm braking keeps to it
-
-    def _grid(self, values: list[float], s: float) -> float:
-        g = (s - self._s0) / self._h
-        if g <= 0.0:
-            return values[0]
-        last = len(values) - 1
-        if g >= last:
-            return values[last]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
-
-    @property
-    def node_spacing(self) -> float:
-        return self._h
-
-    def node_hint(self, s: float) -> int:
-        """The segment index at arc length s (a projection hint)."""
-        return min(max(int((s - self._s0) / self._h), 0), len(self.xs) - 2)
-
-    def curvature(self, s: float) -> float:
-        """Curvature of the line at s [1/m, + = left turn]: `_grid` inline (four lookups per step)."""
-        values, g = self._curvature, (s - self._s0) / self._h
-        if g <= 0.0 or g >= len(values) - 1:
-            return values[0] if g <= 0.0 else values[-1]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
-
-    def offset_at(self, s: float) -> float:
-        """Offset of the line from the centreline at s, m."""
-        g = min(max((s - self._s0) / self._h, 0.0), len(self.offsets) - 1.0)
-        i = min(int(g), len(self.offsets) - 2)
-        return float(self.offsets[i] + (g - i) * (self.offsets[i + 1] - self.offsets[i]))
-
-    def speed(self, s: float) -> float:
-        """The speed the path allows at s (interpolated in arc length); inf without a profile."""
-        return math.inf if self.profile is None else self._grid(self.profile, s)
-
-    def firm_speed(self, s: float) -> float:
-        """The highest speed at s from which braking at the planner's firm rate reaches every speed
-        the path allows ahead in time (`firm_profile`); inf without one."""
-        return math.inf if self.firm_profile is None else self._grid(self.firm_profile, s)
-
-    def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:  # the old constant-a_y cap
-        return self.speed(s)
 
 
 def resample(path: LanePath, s_from: float, h: float = STEP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -34,7 +34,7 @@ import sumo as _sumo_pkg  # noqa: E402
 if not _USER_SET:
     del os.environ["LIBSUMO_AS_TRACI"]  # a user's later `import traci` must get the socket client
 
-from vdm_traffic.sumo.convert import sumo_angle, yaw_from_sumo_angle  # noqa: E402
+from vdm_traffic.sumo.convert import yaw_from_sumo_angle  # noqa: E402
 from vdm_traffic.sumo.network import SumoNetwork  # noqa: E402
 from vdm_traffic.sumo.records import BestLane, Collision, EgoReading, Handover, StepEvents  # noqa: E402,F401
 
@@ -359,8 +359,8 @@ class Sumo(SumoSession):
     def move(self, veh: str, x_front: float, y_front: float, yaw: float) -> None:
         """Place the vehicle's front bumper at (x, y) with heading yaw for the next step."""
         self._move_pending = True
-        try:
-            self._v.moveToXY(veh, "", -1, x_front, y_front, sumo_angle(yaw), KEEP_ROUTE_EXACT, 100.0)
+        try:  # sumo_angle(yaw) inline (once per ego and step)
+            self._v.moveToXY(veh, "", -1, x_front, y_front, (90.0 - math.degrees(yaw)) % 360.0, KEEP_ROUTE_EXACT, 100.0)
         except self._error as err:
             raise SumoError(f"moveToXY of {veh!r} failed: {err}") from None
 

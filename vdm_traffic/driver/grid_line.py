@@ -1,0 +1,92 @@
+"""The per-step queries of a line sampled on an even grid of arc length (`reference.DrivePath`).
+
+Node i sits at s_i = s_0 + i h; a value between nodes is interpolated linearly, and beyond the
+ends it is the end value. The lookups run several times per ego and SUMO step (the planner's
+speed profile, the driver's heading and curvature, the row's curvature), so each is written out
+in its method: no second Python frame per lookup, and no builtin min/max call (a conditional is
+~5x cheaper in CPython 3.11). They compute exactly what `_grid` computes.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class GridLine:
+    """Lookups on the attributes a `DrivePath` sets: `_s0`, `_h` (m), `xs` (its nodes), `_heading` (rad),
+    `_curvature` (1/m), `offsets` (m), `profile` and `firm_profile` (m/s, or None)."""
+
+    _s0: float
+    _h: float
+    xs: list[float]
+    _heading: list[float]
+    _curvature: list[float]
+    profile: list[float] | None
+    firm_profile: list[float] | None
+
+    def _grid(self, values: list[float], s: float) -> float:
+        """values at arc length s: linear between nodes, the end value beyond the ends."""
+        g = (s - self._s0) / self._h
+        if g <= 0.0:
+            return values[0]
+        last = len(values) - 1
+        if g >= last:
+            return values[last]
+        i = int(g)
+        return values[i] + (g - i) * (values[i + 1] - values[i])
+
+    @property
+    def node_spacing(self) -> float:
+        return self._h
+
+    def node_hint(self, s: float) -> int:
+        """The segment index at arc length s (a projection hint): min(max(i, 0), n - 2) inline."""
+        i, last = int((s - self._s0) / self._h), len(self.xs) - 2
+        i = i if i > 0 else 0
+        return i if i <= last else last
+
+    def heading(self, s: float) -> float:
+        """Heading of the line at s [rad, CCW from +x, unwrapped along the path]: `_grid` inline."""
+        values, g = self._heading, (s - self._s0) / self._h
+        if g <= 0.0 or g >= len(values) - 1:
+            return values[0] if g <= 0.0 else values[-1]
+        i = int(g)
+        return values[i] + (g - i) * (values[i + 1] - values[i])
+
+    def curvature(self, s: float) -> float:
+        """Curvature of the line at s [1/m, + = left turn]: `_grid` inline."""
+        values, g = self._curvature, (s - self._s0) / self._h
+        if g <= 0.0 or g >= len(values) - 1:
+            return values[0] if g <= 0.0 else values[-1]
+        i = int(g)
+        return values[i] + (g - i) * (values[i + 1] - values[i])
+
+    def offset_at(self, s: float) -> float:
+        """Offset of the line from the centreline at s, m."""
+        g = min(max((s - self._s0) / self._h, 0.0), len(self.offsets) - 1.0)
+        i = min(int(g), len(self.offsets) - 2)
+        return float(self.offsets[i] + (g - i) * (self.offsets[i + 1] - self.offsets[i]))
+
+    def speed(self, s: float) -> float:
+        """The speed the path allows at s (m/s, interpolated in arc length); inf without a profile."""
+        values, g = self.profile, (s - self._s0) / self._h
+        if values is None:
+            return math.inf
+        if g <= 0.0 or g >= len(values) - 1:
+            return values[0] if g <= 0.0 else values[-1]
+        i = int(g)
+        return values[i] + (g - i) * (values[i + 1] - values[i])
+
+    def firm_speed(self, s: float) -> float:
+        """The highest speed at s (m/s) from which braking at the planner's firm rate reaches every speed
+        the path allows ahead in time (`firm_profile`); inf without one."""
+        values, g = self.firm_profile, (s - self._s0) / self._h
+        if values is None:
+            return math.inf
+        if g <= 0.0 or g >= len(values) - 1:
+            return values[0] if g <= 0.0 else values[-1]
+        i = int(g)
+        return values[i] + (g - i) * (values[i + 1] - values[i])
+
+    def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:  # the old constant-a_y cap
+        return self.speed(s)
