@@ -149,6 +149,7 @@ class DynamicEgo(_Agent):
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
         self._drive_settings = drive_settings(driver, self.mp, self.k_us)  # plan's and drive's reads, once
         self._plan_settings = plan_settings(driver, self.mp)
+        self._width = vehicle.width  # m (a pydantic field: read once)
         self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
         self.curve_limited, self.v_target, self.v_curve = False, 0.0, math.nan
@@ -207,7 +208,7 @@ class DynamicEgo(_Agent):
             allowed = self._allowed[lane] = min(sumo.lane_max_speed(lane) * self.speed_factor, self.max_speed)
         path, memory, v_plan, self.curve_limited, v_curve, rate = plan(
             sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
-            self.cf_accel, self.cf_decel, self.speed_in_last_step, self.vehicle.width, self.cf_accel_mean,
+            self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
             (self.follow_then, follow_now), allowed, self._plan_settings)
         self.follow_then, self.path, self.memory = follow_now, path, memory
         self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
