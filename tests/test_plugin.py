@@ -244,3 +244,46 @@ def test_a_vehicle_is_a_preset_a_parameter_file_or_parameters(tmp_path):
     assert vehicle_params("suv") == suv and vehicle_params(suv) is suv
     assert vehicle_params(f) == vehicle_params(str(f)) == suv  # a Path or a *.toml string: a file
     assert names_a_file("dir/van") and not names_a_file("midsize-sedan")
+
+
+DIRECT_CALLS = """
+import json, sys
+import libsumo
+from vdm_traffic.sumo.adapter import _DIRECT, _Direct, sumo_binary
+libsumo.start([sumo_binary("sumo"), "-c", sys.argv[1]])
+vehicle, simulation = _Direct(libsumo.vehicle, "vehicle"), _Direct(libsumo.simulation, "simulation")
+args = {"getLeader": (250.0,), "getLaneChangeState": (1,)}
+checked, differ = 0, []
+while libsumo.simulation.getTime() < 40.0:
+    libsumo.simulationStep()
+    for name in _DIRECT["simulation"]:
+        checked += 1
+        if getattr(simulation, name)() != getattr(libsumo.simulation, name)():
+            differ.append(name)
+    for veh in libsumo.vehicle.getIDList():
+        for name in _DIRECT["vehicle"]:
+            if name.startswith("get") and name not in ("getIDList", "getFollowSpeed", "getDecel"):
+                direct, wrapped = (getattr(d, name)(veh, *args.get(name, ())) for d in (vehicle, libsumo.vehicle))
+                checked += 1
+                if direct != wrapped and not (name == "getLeader" and wrapped is None and direct[0] == ""):
+                    differ.append(name)
+        checked += 1
+        follow = (veh, 10.0, 20.0, 8.0, 4.5, "")
+        if vehicle.getFollowSpeed(*follow) != libsumo.vehicle.getFollowSpeed(*follow):
+            differ.append("getFollowSpeed")
+unbound = [n for d, names in ((vehicle, _DIRECT["vehicle"]), (simulation, _DIRECT["simulation"])) for n in names
+           if not type(getattr(d, n)).__name__ == "builtin_function_or_method"]
+libsumo.close()
+print(json.dumps({"checked": checked, "differ": sorted(set(differ)), "unbound": unbound}))
+"""
+
+
+def test_libsumo_calls_without_their_wrappers_answer_alike(tmp_path):
+    """The adapter's per-step libsumo calls bound to the C functions (`adapter._DIRECT`) answer what
+    libsumo's Python wrappers answer (getLeader: ("", -1) where the wrapper says None)."""
+    cfg = _user_config(tmp_path)
+    proc = subprocess.run([sys.executable, "-c", DIRECT_CALLS, str(cfg)], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["checked"] > 1000 and result["differ"] == [] and result["unbound"] == []
