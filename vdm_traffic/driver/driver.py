@@ -15,8 +15,8 @@ from typing import NamedTuple
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from vdm_traffic.driver.lateral import LateralConstants, LateralGains, lateral_command, lateral_constants
-from vdm_traffic.driver.longitudinal import (COAST_MIN_SPEED, LongitudinalCommand, LongitudinalGains,
-                                             longitudinal_command, shaped_demand)
+from vdm_traffic.driver.longitudinal import (COAST_MIN_SPEED, GainValues, LongitudinalCommand, LongitudinalGains,
+                                             gain_values, longitudinal_command, shaped_demand)
 from vdm_traffic.driver.path import LanePath, Projection
 from vdm_traffic.driver.reference import DrivePath
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
@@ -161,7 +161,7 @@ class DriveSettings(NamedTuple):
     hold_speed: float  # m/s
     throttle_rate: float  # 1/s
     brake_rate: float  # 1/s
-    longitudinal: LongitudinalGains
+    longitudinal: GainValues  # the longitudinal gains as floats (longitudinal.gain_values)
     lateral: LateralGains
     lateral_constants: LateralConstants  # of the lateral gains, the vehicle, k_us, tracked at the front bumper
 
@@ -169,7 +169,7 @@ class DriveSettings(NamedTuple):
 def drive_settings(cfg: DriverConfig, mp: ModelParams, k_us: float) -> DriveSettings:
     return DriveSettings(cfg.preview_time, cfg.steer_rate, mp.cog_to_front, cfg.accel_filter_band,
                          cfg.accel_filter_time, cfg.speed_time_constant, cfg.longitudinal.hold_speed,
-                         cfg.throttle_rate, cfg.brake_rate, cfg.longitudinal, cfg.lateral,
+                         cfg.throttle_rate, cfg.brake_rate, gain_values(cfg.longitudinal), cfg.lateral,
                          lateral_constants(cfg.lateral, mp, k_us, mp.cog_to_front))
 
 

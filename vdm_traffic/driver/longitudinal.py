@@ -40,6 +40,32 @@ class LongitudinalGains(BaseModel):
                               "force only beyond m * pedal_band (below it neither pedal)")
 
 
+class GainValues(NamedTuple):
+    """`LongitudinalGains` as plain floats, in its field order, read once per driver (`gain_values`):
+    a pydantic field read costs ~440 instructions (CPython 3.11), the per-step loop reads ten."""
+
+    kp: float
+    ki: float
+    integral_limit: float
+    hold_speed: float
+    hold_brake: float
+    max_jerk: float | None
+    hard_brake: float
+    coast_band: float
+    pedal_band: float
+
+
+def gain_values(gains: LongitudinalGains | GainValues) -> GainValues:
+    if isinstance(gains, GainValues):
+        return gains
+    return GainValues(gains.kp, gains.ki, gains.integral_limit, gains.hold_speed, gains.hold_brake, gains.max_jerk,
+                      gains.hard_brake, gains.coast_band, gains.pedal_band)
+
+
+if GainValues._fields != tuple(LongitudinalGains.model_fields):
+    raise ImportError("longitudinal.GainValues: LongitudinalGains changed its fields; update GainValues")
+
+
 def shaped_demand(accel: float, reach: float, time_constant: float, band: float) -> float:
     """The acceleration demand [m/s^2] for closing a small speed error over `time_constant` s, not in
     one step: `accel` = (v_target - v) / reach is scaled by k = reach / time_constant within +-band,
@@ -79,7 +105,7 @@ def longitudinal_command(
     dt: float,
     mp: ModelParams,
     road: Road,
-    gains: LongitudinalGains,
+    gains: LongitudinalGains | GainValues,
     accel_before: float = 0.0,
     braking: bool = False,
     no_drive: bool = False,
@@ -95,29 +121,32 @@ def longitudinal_command(
     braking is asked for, and the throttle follows only for a drive force beyond m pedal_band (neither
     pedal in between: the car coasts on the engine's drag). no_drive: a drive force is not applied
     (coasting instead), a braking demand is."""
-    if v_target <= gains.hold_speed and v <= gains.hold_speed:
-        return LongitudinalCommand(0.0, gains.hold_brake, 0.0, 0.0, True)  # stand still: hold, no creep
+    kp, ki, integral_limit, hold_speed, hold_brake, max_jerk, hard_brake, coast_band, pedal_band = (
+        gains if type(gains) is GainValues else gain_values(gains))
+    if v_target <= hold_speed and v <= hold_speed:
+        return LongitudinalCommand(0.0, hold_brake, 0.0, 0.0, True)  # stand still: hold, no creep
     error = v_target - v
-    ki_term = gains.ki * integral
-    accel = accel_target + gains.kp * error + ki_term
-    if gains.max_jerk is not None:
-        rate = gains.max_jerk * (3.0 if accel_target < -gains.hard_brake else 1.0)
+    ki_term = ki * integral
+    accel = accel_target + kp * error + ki_term
+    if max_jerk is not None:
+        rate = max_jerk * (3.0 if accel_target < -hard_brake else 1.0)
         accel = rate_limit(accel_before, accel, rate * dt)
     force = required_force(v, accel, mp, road)
     drag = engine_drag_force(v, gear, mp, FloatOps)  # N: what the closed throttle gives (0 without engine drag)
     coasting = False
+    mass = mp.mass
     # wider at low speed (creeping up a queue: SUMO's wish steps by a few tenths; a driver rolls on the brake)
-    slow = 1.0 - v / COAST_MIN_SPEED if v < COAST_MIN_SPEED and gains.pedal_band > 0.0 else 0.0  # (none for manoeuvres)
-    band = mp.mass * (gains.pedal_band + LOW_SPEED_PEDAL_BAND * slow)
+    slow = 1.0 - v / COAST_MIN_SPEED if v < COAST_MIN_SPEED and pedal_band > 0.0 else 0.0  # (none for manoeuvres)
+    band = mass * (pedal_band + LOW_SPEED_PEDAL_BAND * slow)
     if no_drive and force >= -drag:
         coasting = True
     elif braking:
         coasting = -drag <= force < band  # released the brake; the throttle only for a real drive demand
     elif force < -drag:
-        coasting = v > COAST_MIN_SPEED and force > -drag - mp.mass * gains.coast_band
+        coasting = v > COAST_MIN_SPEED and force > -drag - mass * coast_band
     throttle, brake = (0.0, 0.0) if coasting else pedals_for_force(force, v, gear, mp, drag)
     saturated = throttle > 1.0 or brake > 1.0
-    if not saturated and not coasting and abs(ki_term + gains.ki * error * dt) <= gains.integral_limit:
+    if not saturated and not coasting and abs(ki_term + ki * error * dt) <= integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond
     # the brake stays the pedal in use while the car coasts after it (the hysteresis holds until the throttle)
     return LongitudinalCommand(throttle if throttle < 1.0 else 1.0, brake if brake < 1.0 else 1.0, integral, accel,
