@@ -166,3 +166,34 @@ def test_cli_coastdown_in_gear_and_the_flag_elsewhere(tmp_path, capsys):
     assert main(["maneuver", "brake", "--preset", "midsize-sedan", "--speed", "20", "--in-gear",
                  "--out", str(out)]) == 2
     assert "--in-gear does not apply" in capsys.readouterr().err
+
+
+def _toml_value(value):
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, str):
+        return f'"{value}"'
+    return repr(value)
+
+
+@pytest.mark.sumo
+def test_engine_braking_takes_brake_work_off_hilly_rural(tmp_path):
+    """End to end on real SUMO, the shipped hilly road: the same drive with the sedan's engine drag
+    needs much less work from the brakes (descents and slowing for bends are done on the overrun)
+    than with the driveline disengaged on lift-off, and drives the same route in about the same time."""
+    from cosim_helpers import SHIPPED, run_scenario
+    data = SEDAN.model_dump(exclude_none=True)
+    data.pop("engine_drag")
+    (tmp_path / "sedan_no_drag.toml").write_text("".join(f"{k} = {_toml_value(v)}\n" for k, v in data.items()))
+    folder = SHIPPED / "hilly_rural"
+    base = (folder / "scenario.toml").read_text().replace('config = "hilly_rural.sumocfg"',
+                                                          f'config = "{(folder / "hilly_rural.sumocfg").as_posix()}"')
+    runs = {}
+    for name, vehicle in (("drag", 'preset = "midsize-sedan"'), ("no_drag", 'params = "sedan_no_drag.toml"')):
+        scenario = tmp_path / f"{name}.toml"
+        scenario.write_text(base.replace('preset = "midsize-sedan"', vehicle))
+        runs[name] = run_scenario(scenario, tmp_path / name)["egos"]["ego"]
+    for ego in runs.values():
+        assert ego["collisions"] == 0 and ego["end_reason"] == "arrived"
+    assert runs["drag"]["energy_brake_j"] < 0.6 * runs["no_drag"]["energy_brake_j"]
+    assert runs["drag"]["travel_time_s"] == pytest.approx(runs["no_drag"]["travel_time_s"], rel=0.02)
