@@ -11,6 +11,8 @@ import pytest
 
 from cosim_helpers import SHIPPED, run_cli, run_scenario, trajectory
 from vdm_traffic.recording import TRAJECTORY_COLUMNS
+from vdm_traffic.vehicle.params import load_preset
+from vdm_traffic.vehicle.state import compile_params
 
 pytestmark = pytest.mark.sumo
 
@@ -79,6 +81,11 @@ def test_kinematic_mode_records_the_same_columns(tmp_path, dynamic_runs):
     assert list(kin) == list(dyn)
     for name in NUMERIC:
         assert np.all(np.isfinite(kin[name])), name
+    # the inverse model's forces match its pedals: the brake force is the brake pedal's, the rest of the
+    # wheel force is the engine's (negative on the overrun: engine braking, not a brake force without a pedal)
+    brake_force = compile_params(load_preset("midsize-sedan")).brake_force
+    np.testing.assert_allclose(kin["f_brake"], kin["brake"] * brake_force, rtol=1e-9, atol=1e-6)
+    assert np.any((kin["f_drive"] < 0.0) & (kin["brake"] == 0.0))  # decelerations met by the engine's drag
     # same departure (identical traffic until then), similar trip
     assert kin["t"][0] == dyn["t"][0]
     assert summary["egos"]["ego"]["travel_time_s"] == pytest.approx(

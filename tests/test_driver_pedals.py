@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
+from test_engine_drag import drag_by_hand
 from vdm_traffic.driver.driver import COSIM_LONGITUDINAL, DriverConfig
 from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command, shaped_demand
 from vdm_traffic.vehicle.params import load_preset
@@ -23,20 +23,8 @@ GAINS = LongitudinalGains(**{**COSIM_LONGITUDINAL, "kp": 0.0, "ki": 0.0, "max_je
 SEDAN = load_preset("midsize-sedan")
 
 
-def _engine_drag(v, gear):
-    """F_drag [N] of the sedan in `gear` (index) at v: the table, faded in from 0 at idle to 1.5 x idle."""
-    p = SEDAN
-    ratio = p.gear_ratios[gear] * p.final_drive
-    rpm = ratio * v / p.wheel_radius * 60.0 / (2.0 * math.pi)
-    full = 1.5 * p.idle_rpm
-    torque = float(np.interp(max(rpm, full), p.engine_drag.rpm, p.engine_drag.torque))
-    torque *= min(max((rpm - p.idle_rpm) / (full - p.idle_rpm), 0.0), 1.0)
-    freewheel = gear == 0 and len(p.gear_ratios) > 1  # an automatic's first gear on the overrun
-    return 0.0 if freewheel else ratio * torque / (p.drivetrain_efficiency * p.wheel_radius)
-
-
 def _coast_decel(mp, v, gear=3):
-    return (mp.aero * v * v + mp.rolling * mp.mass * GRAVITY + _engine_drag(v, gear)) / mp.mass
+    return (mp.aero * v * v + mp.rolling * mp.mass * GRAVITY + drag_by_hand(SEDAN, v, gear)) / mp.mass
 
 
 def _cmd(mp, v, accel, braking=False, gains=GAINS, gear=3):
@@ -47,7 +35,7 @@ def test_coast_band_leaves_small_decelerations_to_road_load(sedan_mp):
     v = 15.0
     a0 = _coast_decel(sedan_mp, v)
     band = COSIM_LONGITUDINAL["coast_band"]
-    assert 0.1 < a0 - _engine_drag(v, 3) / sedan_mp.mass < 0.3  # a midsize sedan at 54 km/h: ~0.15 m/s^2 of rolling and air
+    assert 0.1 < a0 - drag_by_hand(SEDAN, v, 3) / sedan_mp.mass < 0.3  # a midsize sedan at 54 km/h: ~0.15 m/s^2 of rolling and air
     assert 0.35 < a0 < 0.5  # and ~0.28 m/s^2 of engine braking in 4th at 1,700 rpm
     for a in (-a0 - 0.01, -a0 - 0.5 * band, -a0 - band + 0.01):
         cmd = _cmd(sedan_mp, v, a)
@@ -73,7 +61,7 @@ def test_after_the_brake_the_throttle_waits_for_a_real_drive_demand(sedan_mp):
     # less deceleration than the closed throttle gives, but no drive force: the car coasts on the drag
     assert _cmd(sedan_mp, v, -a0 + band + 0.05, braking=True)[:2] == (0.0, 0.0)
     # the throttle comes back for a drive force beyond m pedal_band (air and rolling overcome)
-    a_road = a0 - _engine_drag(v, 3) / sedan_mp.mass
+    a_road = a0 - drag_by_hand(SEDAN, v, 3) / sedan_mp.mass
     assert _cmd(sedan_mp, v, -a_road + band - 0.01, braking=True)[:2] == (0.0, 0.0)
     assert _cmd(sedan_mp, v, -a_road + band + 0.01, braking=True).throttle > 0.0
     # without the brake in use a small demand above coasting opens the throttle at once

@@ -27,7 +27,8 @@ REL = 2e-4  # the known-answer tolerance of test_known_answers (0.02 %)
 SEDAN = load_preset("midsize-sedan")
 
 
-def _drag_by_hand(p, v, gear):
+def drag_by_hand(p, v, gear):
+    """F_drag [N] of preset p in `gear` (index) at v [m/s], the table read by hand (also test_driver_pedals)."""
     ratio = p.gear_ratios[gear] * p.final_drive
     rpm = ratio * v / p.wheel_radius / RPM
     full = 1.5 * p.idle_rpm  # coupled from 1.5 x idle, faded in linearly from idle
@@ -44,7 +45,7 @@ def _single_gear(torque, **more):
 
 @pytest.mark.parametrize("v, gear", [(15.0, 3), (30.0, 4), (9.0, 1), (3.3, 0), (2.0, 0), (1.0, 0), (40.0, 2)])
 def test_drag_force_follows_the_table_with_the_fade_from_idle(sedan_mp, v, gear):
-    assert engine_drag_force(v, gear, sedan_mp, FloatOps) == pytest.approx(_drag_by_hand(SEDAN, v, gear), rel=1e-12,
+    assert engine_drag_force(v, gear, sedan_mp, FloatOps) == pytest.approx(drag_by_hand(SEDAN, v, gear), rel=1e-12,
                                                                           abs=1e-9)
     if v * 3.5 * 3.9 / 0.33 / RPM < SEDAN.idle_rpm:  # below idle the converter slips: no engine braking
         assert engine_drag_force(v, gear, sedan_mp, FloatOps) == 0.0
@@ -65,7 +66,7 @@ def test_part_load_is_affine_between_full_load_and_drag(sedan_mp, throttle):
     ratio = 1.4 * 3.9
     rpm = ratio * v / 0.33 / RPM
     full = 0.9 * ratio / 0.33 * np.interp(rpm, [800, 2000, 4000, 6500], [180, 250, 260, 200])
-    expected = throttle * full - (1 - throttle) * _drag_by_hand(SEDAN, v, gear)
+    expected = throttle * full - (1 - throttle) * drag_by_hand(SEDAN, v, gear)
     _, forces = derivatives(VehicleState(0, 0, 0, v, 0, 0, gear), Controls(throttle, 0.0, 0.0), sedan_mp)
     assert forces.drive == pytest.approx(expected, rel=1e-12)
 
@@ -78,7 +79,7 @@ def test_inverse_pedals_give_the_wanted_force_through_the_drag(sedan_mp, accel):
     assert throttle >= 0.0 and brake >= 0.0 and throttle * brake == 0.0
     d, forces = derivatives(VehicleState(0, 0, 0, v, 0, 0, gear), Controls(throttle, brake, 0.0), sedan_mp, road)
     assert d.vx == pytest.approx(accel, abs=1e-9)
-    drag = _drag_by_hand(SEDAN, v, gear)
+    drag = drag_by_hand(SEDAN, v, gear)
     assert (brake > 0.0) == (force < -drag)  # the brake only for more than engine braking gives
 
 

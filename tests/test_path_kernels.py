@@ -72,8 +72,8 @@ def test_lazy_grids_answer_like_a_circle():
 
 
 def test_grid_line_lookups_are_linear_interpolation():
-    """DrivePath's per-step lookups (written out in `GridLine`, no shared helper) agree with numpy's
-    linear interpolation, clamp to the end values beyond the ends, and give `_grid`'s bits."""
+    """DrivePath's per-step lookups (`GridLine`, all through `_grid`) agree with numpy's linear
+    interpolation and clamp to the end values beyond the ends."""
     from vdm_traffic.driver.reference import DrivePath
 
     rng = np.random.default_rng(11)
@@ -90,7 +90,6 @@ def test_grid_line_lookups_are_linear_interpolation():
         lookup = getattr(path, name)
         got = [lookup(float(s)) for s in queries]
         assert np.allclose(got, np.interp(queries, nodes, values), rtol=0.0, atol=1e-12), name
-        assert _same_bits(got, [path._grid(values, float(s)) for s in queries]), name
     assert [path.node_hint(s) for s in (s0 - 3.0, s0, s0 + 2.5, nodes[-1], nodes[-1] + 9.0)] == [0, 0, 2, n - 2, n - 2]
     bare = DrivePath(("a_0",), (0.0,), s0, h, x, y, np.zeros(n))
     assert bare.speed(20.0) == math.inf and bare.firm_speed(20.0) == math.inf

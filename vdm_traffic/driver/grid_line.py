@@ -2,9 +2,10 @@
 
 Node i sits at s_i = s_0 + i h; a value between nodes is interpolated linearly, and beyond the
 ends it is the end value. The lookups run several times per ego and SUMO step (the planner's
-speed profile, the driver's heading and curvature, the row's curvature), so each is written out
-in its method: no second Python frame per lookup, and no builtin min/max call (a conditional is
-~5x cheaper in CPython 3.11). They compute exactly what `_grid` computes.
+speed profile, the driver's heading and curvature, the row's curvature; about nine per ego-step):
+all go through the one interpolation `_grid`, without builtin min/max calls (a conditional is ~5x
+cheaper in CPython 3.11). Writing each out in its method saved ~80 ns per lookup, under 1 % of an
+ego-step: not worth four copies of it.
 """
 
 from __future__ import annotations
@@ -46,20 +47,12 @@ class GridLine:
         return i if i <= last else last
 
     def heading(self, s: float) -> float:
-        """Heading of the line at s [rad, CCW from +x, unwrapped along the path]: `_grid` inline."""
-        values, g = self._heading, (s - self._s0) / self._h
-        if g <= 0.0 or g >= len(values) - 1:
-            return values[0] if g <= 0.0 else values[-1]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
+        """Heading of the line at s [rad, CCW from +x, unwrapped along the path]."""
+        return self._grid(self._heading, s)
 
     def curvature(self, s: float) -> float:
-        """Curvature of the line at s [1/m, + = left turn]: `_grid` inline."""
-        values, g = self._curvature, (s - self._s0) / self._h
-        if g <= 0.0 or g >= len(values) - 1:
-            return values[0] if g <= 0.0 else values[-1]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
+        """Curvature of the line at s [1/m, + = left turn]."""
+        return self._grid(self._curvature, s)
 
     def offset_at(self, s: float) -> float:
         """Offset of the line from the centreline at s, m."""
@@ -69,24 +62,14 @@ class GridLine:
 
     def speed(self, s: float) -> float:
         """The speed the path allows at s (m/s, interpolated in arc length); inf without a profile."""
-        values, g = self.profile, (s - self._s0) / self._h
-        if values is None:
-            return math.inf
-        if g <= 0.0 or g >= len(values) - 1:
-            return values[0] if g <= 0.0 else values[-1]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
+        values = self.profile
+        return math.inf if values is None else self._grid(values, s)
 
     def firm_speed(self, s: float) -> float:
         """The highest speed at s (m/s) from which braking at the planner's firm rate reaches every speed
         the path allows ahead in time (`firm_profile`); inf without one."""
-        values, g = self.firm_profile, (s - self._s0) / self._h
-        if values is None:
-            return math.inf
-        if g <= 0.0 or g >= len(values) - 1:
-            return values[0] if g <= 0.0 else values[-1]
-        i = int(g)
-        return values[i] + (g - i) * (values[i + 1] - values[i])
+        values = self.firm_profile
+        return math.inf if values is None else self._grid(values, s)
 
     def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:  # the old constant-a_y cap
         return self.speed(s)
