@@ -13,7 +13,7 @@ import pytest
 import behaviour_nets as b
 from cosim_helpers import run_scenario, trajectory
 from vdm_traffic.driver.driver import DriverConfig
-from vdm_traffic.driver.planner import CREEP_SPEED, CURVE_BRAKE_MAX
+from vdm_traffic.driver.planner import CREEP_SPEED, CURVE_BRAKE_MAX, LC_SPEED_MARGIN
 from vdm_traffic.driver.sumo_wish import next_target_speed
 
 pytestmark = pytest.mark.sumo
@@ -121,6 +121,14 @@ def test_a_car_held_at_its_lane_end_creeps_into_the_change(tmp_path):
     assert t[on] - t[start] <= 5.0
     assert "b_0" in lane[on:]
     _no_collision(out)
+    # the 8 m change is driven no faster than its profile allows (LC_SPEED_MARGIN x the speed that
+    # gives lane_change_lateral_accel at its peak curvature) as SUMO accelerates the car out of the
+    # queue: without that cap it reached 6.1 m/s inside the change, |a_y| 8.6 m/s^2 (measured 2.5 with it)
+    c = trajectory(out, "ego")
+    k0 = int(np.argmin(np.abs(c["t"] - t[start])))
+    k1 = k0 + int(np.argmax(~c["lane_change"][k0:].astype(bool)))
+    assert k1 > k0 and c["lane_change"][k0:k1].all()
+    assert np.abs(c["ay"][k0:k1]).max() <= LC_SPEED_MARGIN ** 2 * CFG.lane_change_lateral_accel + 0.5
 
 
 # -- 3. a corner seen too late is braked for harder than CURVE_BRAKE_MAX x curve_decel ---------------

@@ -12,12 +12,14 @@ import pytest
 
 from test_engine_drag import drag_by_hand
 from vdm_traffic.driver.driver import COSIM_LONGITUDINAL, DriverConfig
-from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_command, shaped_demand
+from vdm_traffic.driver.longitudinal import SWITCH_FIRM, LongitudinalGains, longitudinal_command, shaped_demand
 from vdm_traffic.vehicle.params import load_preset
 from vdm_traffic.vehicle.state import GRAVITY, Road
 
-# the co-simulation's pedal logic without the PI part: the demand is the feedforward alone
-GAINS = LongitudinalGains(**{**COSIM_LONGITUDINAL, "kp": 0.0, "ki": 0.0, "max_jerk": None})
+# the co-simulation's pedal logic without the PI part: the demand is the feedforward alone (and the
+# bands alone: the speed tolerance of a pedal switch is tested on its own below)
+GAINS = LongitudinalGains(**{**COSIM_LONGITUDINAL, "kp": 0.0, "ki": 0.0, "max_jerk": None, "switch_speed_error": 0.0})
+SWITCH = LongitudinalGains(**{**COSIM_LONGITUDINAL, "kp": 0.0, "ki": 0.0, "max_jerk": None})
 
 
 SEDAN = load_preset("midsize-sedan")
@@ -27,8 +29,54 @@ def _coast_decel(mp, v, gear=3):
     return (mp.aero * v * v + mp.rolling * mp.mass * GRAVITY + drag_by_hand(SEDAN, v, gear)) / mp.mass
 
 
-def _cmd(mp, v, accel, braking=False, gains=GAINS, gear=3):
-    return longitudinal_command(v, v, accel, gear, 0.0, 0.1, mp, Road(), gains, accel_before=accel, braking=braking)
+def _cmd(mp, v, accel, braking=False, gains=GAINS, gear=3, v_target=None):
+    return longitudinal_command(v, v if v_target is None else v_target, accel, gear, 0.0, 0.1, mp, Road(), gains,
+                                accel_before=accel, braking=braking)
+
+
+@pytest.mark.parametrize("v", [3.0, 15.0])
+def test_a_light_demand_moves_the_foot_only_for_a_speed_that_is_off(sedan_mp, v):
+    """The other pedal than the one in use, for a demand lighter than SWITCH_FIRM beyond coasting,
+    only once the speed is off the target by more than switch_speed_error (0.2 m/s); a firm demand at once."""
+    a0 = _coast_decel(sedan_mp, v)
+    tol = COSIM_LONGITUDINAL["switch_speed_error"]
+    light_brake, light_drive = -a0 - 0.6, 0.3  # m/s^2: beyond the coast and pedal bands, lighter than firm
+    # throttle in use: a light braking demand with the speed within the tolerance coasts ...
+    for excess in (0.0, 0.1, tol - 0.01):
+        assert _cmd(sedan_mp, v, light_brake, gains=SWITCH, v_target=v - excess)[:2] == (0.0, 0.0)
+    # ... beyond it the brake gives the whole demand, as without the rule
+    off = _cmd(sedan_mp, v, light_brake, gains=SWITCH, v_target=v - tol - 0.01)
+    assert off.brake == pytest.approx(_cmd(sedan_mp, v, light_brake, v_target=v - tol - 0.01).brake) and off.brake > 0
+    # a firm demand brakes at once, whatever the speed error
+    firm = -a0 - SWITCH_FIRM - 0.05
+    assert _cmd(sedan_mp, v, firm, gains=SWITCH).brake == pytest.approx(sedan_mp.mass * (SWITCH_FIRM + 0.05)
+                                                                         / sedan_mp.brake_force, rel=1e-6)
+    # brake in use: the same for the throttle (the car coasts, the brake stays the pedal in use)
+    held = _cmd(sedan_mp, v, light_drive, braking=True, gains=SWITCH, v_target=v + tol - 0.01)
+    assert (held.throttle, held.brake, held.braking) == (0.0, 0.0, True)
+    assert _cmd(sedan_mp, v, light_drive, braking=True, gains=SWITCH, v_target=v + tol + 0.01).throttle > 0.0
+    assert _cmd(sedan_mp, v, SWITCH_FIRM + 0.05, braking=True, gains=SWITCH).throttle > 0.0
+    # the pedal in use is not held back: light demands for it act as before
+    assert _cmd(sedan_mp, v, light_brake, braking=True, gains=SWITCH).brake > 0.0
+    assert _cmd(sedan_mp, v, light_drive, gains=SWITCH).throttle > 0.0
+
+
+def test_pedal_chatter_around_a_target_is_gone(sedan_mp):
+    """A demand alternating around zero each step at 3 m/s in first gear (no engine braking there: the
+    freewheel; below 5 m/s no coast band): without the switch tolerance every step moves the foot."""
+    def switches(gains):
+        braking, n, last = False, 0, 0
+        for k in range(50):
+            cmd = longitudinal_command(3.0, 3.0 + (0.05 if k % 2 else -0.05), (0.8 if k % 2 else -0.8), 0, 0.0, 0.1,
+                                       sedan_mp, Road(), gains, accel_before=0.0, braking=braking)
+            braking = cmd.braking
+            pedal = 1 if cmd.throttle > 0.02 else (-1 if cmd.brake > 0.02 else 0)
+            if pedal and last and pedal != last:
+                n += 1
+            last = pedal or last
+        return n
+    assert switches(GAINS) >= 40
+    assert switches(SWITCH) == 0
 
 
 def test_coast_band_leaves_small_decelerations_to_road_load(sedan_mp):

@@ -206,6 +206,21 @@ def test_a_lane_change_starts_along_the_line_driven_and_ends_on_the_target_lane(
         assert slope == pytest.approx(d1, abs=1e-7) and bend == pytest.approx(d2, abs=1e-5)
 
 
+@pytest.mark.parametrize("lc", [(0.0, 35.0, -3.2, 0.0, 0.0), (5.0, 20.0, 0.42, 0.08, -0.002),
+                                (0.0, 8.0, 3.2, -0.3, 0.05)])
+def test_a_lane_changes_peak_curvature_is_the_largest_on_its_rest(lc):
+    """lane_change_peak_curvature (closed form: the quintic's d'' at its ends and stationary points)
+    against the largest |d''| sampled on a fine grid from s to the end; 10/sqrt(3) 3.2 / 35^2 parallel."""
+    from vdm_traffic.driver.driver import LaneChange, lane_change_peak_curvature, lane_change_slope_curvature
+    lc = LaneChange(*lc)
+    for s in (lc.start_s, lc.start_s + 0.3 * lc.length, lc.start_s + 0.7 * lc.length):
+        grid = np.linspace(s, lc.start_s + lc.length, 4001)[:-1]
+        sampled = max(abs(lane_change_slope_curvature(lc, x)[1]) for x in grid)
+        assert lane_change_peak_curvature(lc, s) == pytest.approx(sampled, rel=1e-4)
+    if lc.initial_slope == 0.0:
+        assert lane_change_peak_curvature(lc, lc.start_s) == pytest.approx(10 / math.sqrt(3) * 3.2 / 35.0 ** 2)
+
+
 def test_the_lane_change_length_covers_the_speed_reached_during_it():
     from vdm_traffic.driver.driver import DriverConfig
     from vdm_traffic.driver.planner import lane_change_length

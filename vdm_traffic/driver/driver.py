@@ -23,7 +23,8 @@ from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
 _TWO_PI = 2.0 * math.pi
-COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3, "max_jerk": 10.0, "coast_band": 0.3, "pedal_band": 0.15}  # the co-simulation's speed gains (manoeuvres use the class's)
+COSIM_LONGITUDINAL = {"kp": 0.5, "ki": 0.3, "max_jerk": 10.0, "coast_band": 0.3, "pedal_band": 0.15,
+                      "switch_speed_error": 0.2}  # the co-simulation's speed gains (manoeuvres use the class's)
 
 
 class DriverConfig(BaseModel):
@@ -125,6 +126,21 @@ def _lane_change_profile(lc: LaneChange, s: float, order: int) -> float:
                 + d2 * 0.5 * u * (2.0 - 9.0 * u + 12.0 * u2 - 5.0 * u3)) / L
     return (d0 * -60.0 * u * (1.0 - 3.0 * u + 2.0 * u2) + d1 * u * (-36.0 + 96.0 * u - 60.0 * u2)
             + d2 * 0.5 * (2.0 - 18.0 * u + 36.0 * u2 - 20.0 * u3)) / (L * L)
+
+
+def lane_change_peak_curvature(lc: LaneChange, s: float) -> float:
+    """The largest |d''| (1/m) the offset profile has from arc length s to its end: the quintic's
+    d'' L^2 = a u^3 + b u^2 + c u + D2 (from `_lane_change_profile`), at the ends and where its
+    derivative vanishes (10/sqrt(3) offset / L^2 for a change begun parallel to its lane)."""
+    L = lc.length
+    d0, D1, D2 = lc.initial_offset, lc.initial_slope * L, lc.initial_curvature * L * L
+    a, b, c = -120.0 * d0 - 60.0 * D1 - 10.0 * D2, 180.0 * d0 + 96.0 * D1 + 18.0 * D2, -60.0 * d0 - 36.0 * D1 - 9.0 * D2
+    u0 = min(max((s - lc.start_s) / L, 0.0), 1.0)
+    points = [u0, 1.0]
+    disc = b * b - 3.0 * a * c  # roots of 3 a u^2 + 2 b u + c
+    if a != 0.0 and disc >= 0.0:
+        points += [u for u in ((-b + sgn * math.sqrt(disc)) / (3.0 * a) for sgn in (1.0, -1.0)) if u0 < u < 1.0]
+    return max(abs(((a * u + b) * u + c) * u + D2) for u in points) / (L * L)
 
 
 def lane_change_offset(lc: LaneChange | None, s: float) -> float:

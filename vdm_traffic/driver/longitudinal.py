@@ -19,6 +19,7 @@ from vdm_traffic.vehicle.state import ModelParams, Road
 
 LOW_SPEED_PEDAL_BAND = 0.5  # m/s^2 added to pedal_band at standstill, fading out at COAST_MIN_SPEED
 COAST_MIN_SPEED = 5.0  # m/s: slower, the brake does the stopping precisely
+SWITCH_FIRM = 1.0  # m/s^2 beyond coasting: a demand this firm moves the foot to the other pedal at once
 
 
 class LongitudinalGains(BaseModel):
@@ -38,6 +39,9 @@ class LongitudinalGains(BaseModel):
                               "left to coasting (no brake), m/s^2; with it the brake is released only once drive is asked for")
     pedal_band: float = Field(0.0, ge=0, description="hysteresis between the pedals, m/s^2: after the brake, drive "
                               "force only beyond m * pedal_band (below it neither pedal)")
+    switch_speed_error: float = Field(0.0, ge=0, description="a demand for the other pedal than the one in use, "
+                                      "lighter than 1 m/s^2 beyond coasting, waits (coasting) until the speed is off "
+                                      "the target by more than this, m/s (no pedal chatter around a target)")
 
 
 class GainValues(NamedTuple):
@@ -53,13 +57,14 @@ class GainValues(NamedTuple):
     hard_brake: float
     coast_band: float
     pedal_band: float
+    switch_speed_error: float
 
 
 def gain_values(gains: LongitudinalGains | GainValues) -> GainValues:
     if isinstance(gains, GainValues):
         return gains
     return GainValues(gains.kp, gains.ki, gains.integral_limit, gains.hold_speed, gains.hold_brake, gains.max_jerk,
-                      gains.hard_brake, gains.coast_band, gains.pedal_band)
+                      gains.hard_brake, gains.coast_band, gains.pedal_band, gains.switch_speed_error)
 
 
 if GainValues._fields != tuple(LongitudinalGains.model_fields):
@@ -119,9 +124,12 @@ def longitudinal_command(
     stops the car precisely: coasting there crept into a queue); the integral does not wind up
     over it. Hysteresis: the brake, once applied, stays the pedal in use until less than engine
     braking is asked for, and the throttle follows only for a drive force beyond m pedal_band (neither
-    pedal in between: the car coasts on the engine's drag). no_drive: a drive force is not applied
-    (coasting instead), a braking demand is."""
-    kp, ki, integral_limit, hold_speed, hold_brake, max_jerk, hard_brake, coast_band, pedal_band = (
+    pedal in between: the car coasts on the engine's drag). Pedal switch: a demand for the other pedal
+    lighter than SWITCH_FIRM beyond coasting is left to coasting while the speed is within
+    switch_speed_error of v_target (a driver moves the foot for a speed that is off, not for every
+    wobble of the demand). no_drive: a drive force is not applied (coasting instead), a braking
+    demand is."""
+    kp, ki, integral_limit, hold_speed, hold_brake, max_jerk, hard_brake, coast_band, pedal_band, switch_error = (
         gains if type(gains) is GainValues else gain_values(gains))
     if v_target <= hold_speed and v <= hold_speed:
         return LongitudinalCommand(0.0, hold_brake, 0.0, 0.0, True)  # stand still: hold, no creep
@@ -145,6 +153,13 @@ def longitudinal_command(
     elif force < -drag:
         coasting = v > COAST_MIN_SPEED and force > -drag - mass * coast_band
     throttle, brake = (0.0, 0.0) if coasting else pedals_for_force(force, v, gear, mp, drag)
+    # the other pedal for a light demand only once the speed is off the target by more than switch_error
+    if brake > 0.0 and not braking:
+        if force > -drag - mass * SWITCH_FIRM and v - v_target < switch_error:
+            throttle, brake, coasting = 0.0, 0.0, True
+    elif throttle > 0.0 and braking:
+        if force < mass * SWITCH_FIRM - drag and v_target - v < switch_error:
+            throttle, brake, coasting = 0.0, 0.0, True
     saturated = throttle > 1.0 or brake > 1.0
     if not saturated and not coasting and abs(ki_term + ki * error * dt) <= integral_limit:
         integral += error * dt  # anti-windup: integrate only while the actuators can respond

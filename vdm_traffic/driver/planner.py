@@ -12,7 +12,8 @@ import math
 from bisect import bisect_right
 from typing import NamedTuple, Protocol, Sequence
 
-from vdm_traffic.driver.driver import DriverConfig, DriverMemory, LaneChange, lane_change_slope_curvature
+from vdm_traffic.driver.driver import (DriverConfig, DriverMemory, LaneChange, lane_change_peak_curvature,
+                                       lane_change_slope_curvature)
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
 from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, next_target_speed, wish_bound
@@ -35,6 +36,7 @@ PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and 
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 LOCK_STEER = 0.9  # |steer| from which the car is at (near) full lock and may turn tighter than its path
 LOCK_EASE = 1.0  # m/s^2: above the speed its own turn allows at lock, the car slows at this (easing off, no brake pulse)
+LC_SPEED_MARGIN = 1.25  # x the speed a lane change's profile was planned for: the fastest during it
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 STANDSTILL_GAP = 1.0  # m (beyond SUMO's minGap): a car at standstill this close to a standing leader waits
 STANDSTILL_LEADER_SPEED = 0.5  # m/s: a leader slower than this stands (or creeps)
@@ -170,6 +172,12 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # a driver seeing the brake lights keeps off the throttle (and brakes if SUMO asks for more)
         if v_target > vx:
             v_target, rate = vx, False
+    lc = memory.lane_change
+    if lc is not None:  # no faster than its profile allows (begun in a queue: 8 m long, ~2.8 m/s), landing on it
+        v_lc = LC_SPEED_MARGIN * math.sqrt(cfg.lane_change_lateral_accel / lane_change_peak_curvature(lc, memory.s))
+        allowed_speed = min(allowed_speed, v_lc)
+        if v_target > v_lc:  # (above it: eased off, as at full lock)
+            v_target, rate = max(v_lc, min(v_target, vx - LOCK_EASE * dt)), False
     if max_jerk is not None:
         v_target = land_on(v_target, allowed_speed, vx, memory.accel_ff, accel_filter_time, max_jerk, dt)
     if (vx <= hold_speed and reading.gap < STANDSTILL_GAP
