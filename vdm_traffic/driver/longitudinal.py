@@ -40,7 +40,7 @@ class LongitudinalGains(BaseModel):
     pedal_band: float = Field(0.0, ge=0, description="hysteresis between the pedals, m/s^2: after the brake, drive "
                               "force only beyond m * pedal_band (below it neither pedal)")
     switch_speed_error: float = Field(0.0, ge=0, description="a demand for the other pedal than the one in use, "
-                                      "lighter than 1 m/s^2 beyond coasting, waits (coasting) until the speed is off "
+                                      "lighter than SWITCH_FIRM beyond coasting, waits (coasting) until the speed is off "
                                       "the target by more than this, m/s (no pedal chatter around a target)")
 
 

@@ -172,9 +172,9 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # a driver seeing the brake lights keeps off the throttle (and brakes if SUMO asks for more)
         if v_target > vx:
             v_target, rate = vx, False
-    lc = memory.lane_change
-    if lc is not None:  # no faster than its profile allows (begun in a queue: 8 m long, ~2.8 m/s), landing on it
-        v_lc = LC_SPEED_MARGIN * math.sqrt(cfg.lane_change_lateral_accel / lane_change_peak_curvature(lc, memory.s))
+    peak = lane_change_peak_curvature(memory.lane_change, memory.s) if memory.lane_change is not None else 0.0
+    if peak > 0.0:  # no faster than the change's profile allows (begun in a queue: 8 m long, ~2.8 m/s), landing on it
+        v_lc = LC_SPEED_MARGIN * math.sqrt(cfg.lane_change_lateral_accel / peak)
         allowed_speed = min(allowed_speed, v_lc)
         if v_target > v_lc:  # (above it: eased off, as at full lock)
             v_target, rate = max(v_lc, min(v_target, vx - LOCK_EASE * dt)), False
