@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from vdm_traffic.driver.path import LanePath, unwrap
-from vdm_traffic.driver.reference import _distinct, _median, _moving_average
+from vdm_traffic.driver.reference import _Levels, _distinct, _gradient, _median, _moving_average
 
 
 def _same_bits(a, b) -> bool:
@@ -29,6 +29,25 @@ def test_unwrap_is_numpys_bit_for_bit():
     # a known answer: a heading turning steadily through +-pi comes out as one straight ramp
     ramp = np.linspace(0.0, 12.0, 121)
     assert np.allclose(unwrap(np.arctan2(np.sin(ramp), np.cos(ramp))), ramp, atol=1e-12)
+
+
+def test_gradient_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(13)
+    for n in (2, 3, 4, 60, 900):
+        for f in (np.cumsum(rng.normal(0.0, 3.0, n)), rng.uniform(-1e6, 1e6, n), np.full(n, -0.0)):
+            assert _same_bits(_gradient(f), np.gradient(f))
+    # a known answer: the gradient of i^2 is 2 i inside, one-sided differences at the ends
+    assert _gradient(np.arange(5.0) ** 2).tolist() == [1.0, 2.0, 4.0, 6.0, 7.0]
+
+
+def test_one_level_pick_is_the_masked_pick():
+    """`_Levels.pick` with a single level everywhere returns that level's row, as the masked copy would."""
+    rng = np.random.default_rng(17)
+    levels = _Levels(np.cumsum(rng.normal(0.0, 0.01, 300)), 1.0)
+    for j in (0, 7, 25):
+        one = levels.pick(np.full(300, j))
+        mixed = levels.pick(np.array([j] * 299 + [(j + 1) % 26]))
+        assert _same_bits(one, levels[j]) and _same_bits(one[:299], mixed[:299])
 
 
 def test_median_is_numpys():
@@ -93,3 +112,11 @@ def test_grid_line_lookups_are_linear_interpolation():
     assert [path.node_hint(s) for s in (s0 - 3.0, s0, s0 + 2.5, nodes[-1], nodes[-1] + 9.0)] == [0, 0, 2, n - 2, n - 2]
     bare = DrivePath(("a_0",), (0.0,), s0, h, x, y, np.zeros(n))
     assert bare.speed(20.0) == math.inf and bare.firm_speed(20.0) == math.inf
+    # the fused reads (one call per step) answer what the single lookups answer
+    for a, b, c in rng.uniform(s0 - 5.0, nodes[-1] + 5.0, (100, 3)):
+        assert path.heading_curvature(a, b) == (path.heading(a), path.curvature(b))
+        assert path.profile_speeds(a, b, c) == (path.speed(a), path.speed(b), path.speed(c), path.firm_speed(a))
+        peak = max((path.curvature(a), path.curvature(b), path.curvature(c)), key=abs)  # max: the first on ties
+        assert path.peak_curvature(a, b, c) == peak == LanePath.peak_curvature(path, a, b, c)
+    assert bare.profile_speeds(20.0, 19.0, 21.0) == (math.inf,) * 4
+    assert path.peak_curvature(20.0, 20.0, 20.0) == path.curvature(20.0)

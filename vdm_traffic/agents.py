@@ -231,14 +231,7 @@ class DynamicEgo(_Agent):
         kappa = math.nan
         if path is not None:  # what the speed was planned for: the body and the steering's preview
             s = memory.s
-            kappa = path.curvature(s - d)  # the largest |kappa| of the three, the first on ties
-            k = path.curvature(s)
-            if abs(k) > abs(kappa):
-                kappa = k
-            k = path.curvature(s + st.vx * preview_time)
-            if abs(k) > abs(kappa):
-                kappa = k
-            kappa = cog_curvature(kappa, d, lr)
+            kappa = cog_curvature(path.peak_curvature(s - d, s, s + st.vx * preview_time), d, lr)
         return self._row(sumo, t, motion_values(st, self.forces, self.controls, max_steer),
                          memory.lane_change is not None, self.curve_limited, kappa, self.v_curve)
 

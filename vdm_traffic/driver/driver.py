@@ -232,14 +232,15 @@ def drive(
         hint = path.node_hint(s + vx * dt)  # the node spacing is 1 m: start where the bumper will be
     s, offset, segment = path.project(x + d * math.cos(yaw), y + d * math.sin(yaw), hint)  # front_from_cog inline
     s_ahead = s + vx * preview_time
+    heading, kappa = path.heading_curvature(s, s_ahead)
     if lc is None:  # the lane-change terms are 0.0 (x - 0.0 is x; + 0.0 kept: it turns -0.0 into 0.0)
-        heading_error = math.remainder(yaw - path.heading(s), _TWO_PI)
-        kappa = path.curvature(s_ahead) + 0.0
+        heading_error = math.remainder(yaw - heading, _TWO_PI)
+        kappa = kappa + 0.0
     else:
         offset = offset - lane_change_offset(lc, s)
         slope, _ = lane_change_slope_curvature(lc, s)
-        heading_error = math.remainder(yaw - path.heading(s) - slope, _TWO_PI)
-        kappa = path.curvature(s_ahead) + lane_change_slope_curvature(lc, s_ahead)[1]
+        heading_error = math.remainder(yaw - heading - slope, _TWO_PI)
+        kappa = kappa + lane_change_slope_curvature(lc, s_ahead)[1]
 
     steer_wanted, lat_integral_new = lateral_command(offset, heading_error, kappa, vx, yaw_rate, lat_integral, dt, mp,
                                                      lat_gains, k_us, d, lat_constants)

@@ -54,6 +54,20 @@ class GridLine:
         """Curvature of the line at s [1/m, + = left turn]."""
         return self._grid(self._curvature, s)
 
+    def heading_curvature(self, s: float, s_curve: float) -> tuple[float, float]:
+        """(heading at s, curvature at s_curve): the driver's two lookups per control period in one call."""
+        return self._grid(self._heading, s), self._grid(self._curvature, s_curve)
+
+    def peak_curvature(self, s1: float, s2: float, s3: float) -> float:
+        """Of the curvatures at s1, s2, s3 the largest in magnitude (the first on ties), 1/m."""
+        grid, values = self._grid, self._curvature
+        kappa = grid(values, s1)
+        k = grid(values, s2)
+        if abs(k) > abs(kappa):
+            kappa = k
+        k = grid(values, s3)
+        return k if abs(k) > abs(kappa) else kappa
+
     def offset_at(self, s: float) -> float:
         """Offset of the line from the centreline at s, m."""
         g = min(max((s - self._s0) / self._h, 0.0), len(self.offsets) - 1.0)
@@ -70,6 +84,13 @@ class GridLine:
         the path allows ahead in time (`firm_profile`); inf without one."""
         values = self.firm_profile
         return math.inf if values is None else self._grid(values, s)
+
+    def profile_speeds(self, s: float, s_body: float, s_lead: float) -> tuple[float, float, float, float]:
+        """speed(s), speed(s_body), speed(s_lead), firm_speed(s): the planner's four reads per step in one call."""
+        values, firm, grid = self.profile, self.firm_profile, self._grid
+        if values is None:
+            return math.inf, math.inf, math.inf, math.inf if firm is None else grid(firm, s)
+        return grid(values, s), grid(values, s_body), grid(values, s_lead), math.inf if firm is None else grid(firm, s)
 
     def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:  # the old constant-a_y cap
         return self.speed(s)

@@ -108,6 +108,18 @@ class LanePath:
         """Heading change per metre over +-4 m [1/m, + = left turn]."""
         return self._grid(self._curvature, s)
 
+    def heading_curvature(self, s: float, s_curve: float) -> tuple[float, float]:
+        """(heading at s, curvature at s_curve)."""
+        return self.heading(s), self.curvature(s_curve)
+
+    def peak_curvature(self, s1: float, s2: float, s3: float) -> float:
+        """Of the curvatures at s1, s2, s3 the largest in magnitude (the first on ties), 1/m."""
+        kappa = self.curvature(s1)
+        for k in (self.curvature(s2), self.curvature(s3)):
+            if abs(k) > abs(kappa):
+                kappa = k
+        return kappa
+
     def project(self, x: float, y: float, hint: int | None = None) -> Projection:
         """Nearest point of the path to (x, y). With `hint` (the segment of the last projection)
         it walks from there to the segment containing the foot point: O(1) per control step."""
@@ -173,6 +185,10 @@ def unwrap(p: np.ndarray) -> np.ndarray:
     """np.unwrap(p) of a 1-d float array (period 2 pi, discontinuity pi), the same operations
     without its generic-axis and dtype handling (two per path build, ~5x faster)."""
     dd = p[1:] - p[:-1]
+    if (np.abs(dd) < math.pi).all():  # no jump (a smooth line's headings; nan takes the general way): all
+        up = np.array(p, dtype=float)  # corrections are 0.0, and adding them is adding 0.0 (-0.0 becomes 0.0)
+        up[1:] = p[1:] + 0.0
+        return up
     ddmod = np.mod(dd + math.pi, 2.0 * math.pi) - math.pi
     ddmod[(ddmod == -math.pi) & (dd > 0)] = math.pi  # a jump of exactly +pi stays +pi
     correction = ddmod - dd

@@ -129,9 +129,10 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
-    if isinstance(path, DrivePath):  # the body from the CoG to the front bumper is in what it allows
-        v_here = min(path.speed(s_end), path.speed(s_end - cog_to_front))
-        v_lead = path.speed(s_end + PROFILE_LEAD * v)
+    smoothed = isinstance(path, DrivePath)
+    if smoothed:  # the body from the CoG to the front bumper is in what it allows
+        v_end, v_body, v_lead, v_firm = path.profile_speeds(s_end, s_end - cog_to_front, s_end + PROFILE_LEAD * v)
+        v_here = min(v_end, v_body)
         # the speed read PROFILE_LEAD ahead is due then, not by the end of this step: on the profile's
         # braking ramp that asks for the ramp's own deceleration (curve_decel), not a step to it
         v_step = v + (v_lead - v) * dt / (dt + PROFILE_LEAD) if v_lead < v else v_lead
@@ -149,7 +150,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # a late-seen curve (a path rebuilt with a tighter line: firm, not harsh); too fast for firm braking
     # to reach the curve's speed in time (above the profile braked at that rate, e.g. inserted by SUMO
     # just before a corner): as hard as the vType's decel allows, until firm braking will do
-    late = vx > path.firm_speed(s_end) if isinstance(path, DrivePath) else False
+    late = vx > v_firm if smoothed else False
     firm = cf_decel if late else CURVE_BRAKE_MAX * decel
     floor = vx - min(cf_decel, firm) * dt
     capped = v_curve < floor

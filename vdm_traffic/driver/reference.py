@@ -76,6 +76,17 @@ def _median(a: np.ndarray) -> float:
     return (part[h - 1] + part[h]) / 2.0 if n % 2 == 0 else part[h]
 
 
+def _gradient(f: np.ndarray) -> np.ndarray:
+    """np.gradient(f) of a 1-d float array (unit spacing, first-order ends): the same operations,
+    (f[i+1] - f[i-1]) / 2 inside and one-sided differences at the ends (/ 1.0 is exact), without its
+    generic axis and spacing handling (three per path build, ~25 us each)."""
+    out = np.empty_like(f)
+    out[1:-1] = (f[2:] - f[:-2]) / 2.0
+    out[0] = f[1] - f[0]
+    out[-1] = f[-1] - f[-2]
+    return out
+
+
 def _distinct(values: np.ndarray) -> np.ndarray:
     """The distinct values of a non-negative int array, ascending (np.unique for small ints)."""
     return np.flatnonzero(np.bincount(values))
@@ -100,6 +111,10 @@ class _Levels:
         return row
 
     def pick(self, level: np.ndarray) -> np.ndarray:
+        """Per node, the row of its level (the rows are not written to: one level is its row itself)."""
+        j = level[0]
+        if (level == j).all():  # one level everywhere (most builds after the first pass): no masks
+            return self[int(j)]
         out = np.empty(len(level))
         for j in _distinct(level):
             m = level == j
@@ -236,11 +251,11 @@ class DrivePath(GridLine, LanePath):
         self.chord = h
         self.offsets = offsets  # m from the lane centreline, per node
         self._s0, self._h = s0, h
-        dx, dy = np.gradient(x), np.gradient(y)
+        dx, dy = _gradient(x), _gradient(y)
         heading = unwrap(np.arctan2(dy, dx))
         ds = np.hypot(dx, dy)
         ds[ds == 0] = h
-        kappa = np.gradient(heading) / ds
+        kappa = _gradient(heading) / ds
         self._heading = heading.tolist()
         self._curvature = kappa.tolist()
         self.kappa = kappa
