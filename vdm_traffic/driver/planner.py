@@ -239,7 +239,7 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
                 path, memory = _change_to(net, ego_id, route, r, target_lane, best.get(target_lane), path, memory,
                                           _front(state, mp), cfg, mp, decel, width, v, ahead)
                 memory, fresh = memory._replace(lc_from=r.lane, lc_started=t), True
-        elif path is None or (on_normal_lane and net.lane_edge(r.lane) not in path.edges):
+        elif path is None or (on_normal_lane and r.edge not in path.edges):  # (r.edge: its lane's edge, as read)
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
             raw = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
             front = _front(state, mp)

@@ -196,6 +196,8 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
     nx, ny = -np.sin(normal_heading), np.cos(normal_heading)
     ab = np.zeros((order + 1, n))  # upper banded form of D3^T diag(n) ... (n_i . n_j) for solveh_banded
     rx, ry = np.zeros(m), np.zeros(m)
+    # n_i . n_(i+o) per band offset o (the same product for each pair (a, b) with b - a = o: once each)
+    dots = [None] + [nx[:n - o] * nx[o:] + ny[:n - o] * ny[o:] for o in range(1, order + 1)]
     for a, ca in enumerate(coef):
         rx += ca * cx[a:a + m]
         ry += ca * cy[a:a + m]
@@ -204,7 +206,7 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
             g = np.zeros(n - o)
             g[a:a + m] += ca * coef[b]
             if o:
-                g *= nx[:n - o] * nx[o:] + ny[:n - o] * ny[o:]
+                g *= dots[o]
                 ab[order - o, o:] += g
             else:
                 ab[order] += g
