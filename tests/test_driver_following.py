@@ -41,6 +41,10 @@ def test_at_the_bounds_the_follow_speed_is_a_rate():
     acc, mean = 0.8 * ACC, 0.9 * ACC  # sigma 0.2
     v, ok = follow_target(10.25, 10.0, 9.9, 10.26, 9.9 + ACC * DT, acc, DEC, DT, mean)
     assert ok and v == pytest.approx(9.9 + 0.9 * ACC * DT)
+    # ... but never beyond the follow speed now: at the bound with the safe speed a little above the
+    # bound as the wish reaches it (0.8 ACC dt), below the mean rate (0.9 ACC dt): the safe speed
+    v, ok = follow_target(10.25, 10.0, 9.9, 10.26, 9.9 + 0.85 * ACC * DT, acc, DEC, DT, mean)
+    assert ok and v == pytest.approx(9.9 + 0.85 * ACC * DT)
     # braking at least at the vType's decel: the follow speed now, never below zero
     assert follow_target(9.55, 10.0, 9.9, 9.3, 9.3, ACC, DEC, DT) == (9.3, True)
     assert follow_target(0.0, 0.3, 0.2, -0.5, -0.4, ACC, DEC, DT) == (0.0, True)
@@ -114,6 +118,31 @@ def test_an_acceleration_lands_on_the_speed_limit_without_overshoot():
             assert overshoot == pytest.approx(2.5 ** 2 / (2 * jerk), rel=0.15)
     assert land_on(12.0, 15.0, 12.0, 2.5, 0.25, jerk, 0.1) == 12.0  # not accelerating: untouched
     assert land_on(15.3, 15.0, 15.2, 1.0, 0.25, jerk, 0.1) == 15.3  # above the limit: untouched
+
+
+@pytest.mark.parametrize("accel, top", [(1.95, 15.0), (2.34, 15.0), (2.6, 14.9)])
+def test_a_rate_lands_on_the_limit_through_its_half_step_without_ringing(accel, top):
+    """SUMO accelerating at its bound is followed as a rate: the demand (target - v) / dt, not
+    low-passed, jerk-limited at 10 m/s^3, dt 0.1 s. Landing through dt / 2 (the steps' own lag):
+    no overshoot, no dip below zero, the acceleration falls without rising again (by more than half a
+    jerk step: 0.31 m/s^2 tops up once from 14.9); through the demand low-pass's 0.25 s (before) it rang
+    between the bound biting and letting go (1.84, 1.87, 0.87, 1.87, 0.87 m/s^2)."""
+    jerk, dt = 10.0, 0.1
+
+    def run(lag):
+        v, a_ff, a, accels, peak = 12.0, accel, accel, [], 12.0
+        for _ in range(60):
+            target = land_on(min(v + accel * dt, top), top, v, a_ff, lag, jerk, dt)
+            a_ff = (target - v) / dt  # a rate: the demand as asked
+            a = min(max(a_ff, a - jerk * dt), a + jerk * dt)
+            v += a * dt
+            accels, peak = accels + [a], max(peak, v)
+        da = np.diff(accels)
+        return peak - top, min(accels), int(np.sum((da[1:] > 0.5) & (da[:-1] < -1e-9)))  # rises by half a jerk step
+
+    overshoot, lowest, rises = run(0.5 * dt)
+    assert overshoot < 0.005 and lowest > -0.05 and rises == 0
+    assert run(0.25)[2] >= 1  # the old lag: the acceleration fell and rose again by a jerk step
 
 
 def test_wish_bound_classifies_krauss_band():

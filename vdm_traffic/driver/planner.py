@@ -168,9 +168,8 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     coast = (v_follow is not None and reading.leader == leader_then[0]
              and reading.leader_speed < leader_then[1] - LEADER_BRAKING * dt)
     if coast:
-        # behind a braking leader that binds SUMO's wish: Krauss alternates its bounds there (brake hard,
-        # accelerate for a few tenths of a second as the gap allows, brake again: the roundabout's entry);
-        # a driver seeing the brake lights keeps off the throttle (and brakes if SUMO asks for more)
+        # behind a braking leader that binds SUMO's wish: Krauss alternates its bounds there (brake hard, accelerate
+        # a few tenths of a second, brake again: the roundabout's entry); a driver seeing the brake lights keeps off
         if v_target > vx:
             v_target, rate = vx, False
     peak = lane_change_peak_curvature(memory.lane_change, memory.s) if memory.lane_change is not None else 0.0
@@ -180,7 +179,8 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         if v_target > v_lc:  # (above it: eased off, as at full lock)
             v_target, rate = max(v_lc, min(v_target, vx - LOCK_EASE * dt)), False
     if max_jerk is not None:
-        v_target = land_on(v_target, allowed_speed, vx, memory.accel_ff, accel_filter_time, max_jerk, dt)
+        lag = 0.5 * dt if rate else accel_filter_time  # a rate is not low-passed: only its own steps' half step
+        v_target = land_on(v_target, allowed_speed, vx, memory.accel_ff, lag, max_jerk, dt)
     if (vx <= hold_speed and reading.gap < STANDSTILL_GAP
             and reading.leader_speed < STANDSTILL_LEADER_SPEED):
         # at standstill close behind a leader that (nearly) stands: SUMO's safe speed nudges the car a

@@ -76,8 +76,9 @@ def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: flo
             (follow_then < floor and v_wanted <= floor + tol)):
         return None
     bound = wish_bound(follow_now, v_now, accel, decel, dt)
-    if bound > 0:
-        return v_now + (mean_accel if mean_accel is not None else accel) * dt, True
+    if bound > 0:  # (never beyond the safe speed asked now: the rate over it rang, 2.3 / 1.3 m/s^2 by turns)
+        v_rate = v_now + (mean_accel if mean_accel is not None else accel) * dt
+        return (v_rate if v_rate < follow_now else follow_now), True
     if bound < 0:
         return (follow_now if follow_now > 0.0 else 0.0), True
     return follow_now, False
@@ -91,7 +92,10 @@ def land_on(v_target: float, v_top: float, v: float, accel: float, lag: float, j
     Why: SUMO accelerates up to the limit and stops there within a step; a vehicle whose
     acceleration falls at a limited jerk, behind a lag, overshoots the limit by a^2 / (2 jerk) +
     a lag (0.3 m/s from 2.5 m/s^2 at 10 m/s^3) and then brakes (a brake pulse after each
-    acceleration in Hamburg, the roundabout, Ingolstadt)."""
+    acceleration in Hamburg, the roundabout, Ingolstadt). A rate (SUMO at its bound, followed without
+    the low-pass) lands through no lag but its own steps: a descent of the acceleration in steps of
+    jerk dt overshoots by a^2 / (2 jerk) + a dt / 2, so its `lag` is dt / 2 (the demand low-pass's
+    time constant there made the bound bite and let go by turns: 1.6 / 0.6 m/s^2 on Monaco)."""
     if not v_target > v or not v_top > v:
         return v_target
     room = v_top - v - (accel * lag if accel > 0.0 else 0.0)
