@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cosim_helpers import trajectory
-from sumo_nets import stop_and_go_leader
+from sumo_nets import _scenario, stop_and_go_leader, straight_road
 from test_cosim_comfort import switches
 from vdm_traffic import Simulation
 from vdm_traffic.driver.sumo_wish import follow_target, land_on, wish_bound
@@ -151,3 +151,25 @@ def test_wish_bound_classifies_krauss_band():
     assert wish_bound(10.1, 10.0, ACC, DEC, DT) == 0
     assert wish_bound(9.55, 10.0, ACC, DEC, DT) == -1
     assert wish_bound(8.0, 10.0, ACC, DEC, DT) == -1  # below it: SUMO braking harder (emergency)
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("sigma", ["0", "0.5"])
+def test_accelerating_onto_the_limit_on_real_sumo_does_not_ring(tmp_path, sigma):
+    """From standstill up to a 15 m/s limit, SUMO at its acceleration bound (a rate): the
+    acceleration falls onto the limit without rising again by a jerk step and without the brake
+    (a rate landing through the demand low-pass's 0.25 s went 1.57, 1.58, 0.38, 1.58, 0.58 m/s^2 with
+    sigma 0 and 1.81, 0.81, 1.81, 0.81 with sigma 0.5)."""
+    straight_road(tmp_path, 800, 15.0)
+    toml = _scenario(tmp_path, f"""\
+        <vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="4.5" sigma="{sigma}" speedDev="0"/>
+        <vehicle id="ego" type="ego_type" depart="0" departSpeed="0"><route edges="ab"/></vehicle>
+        """, 30.0)
+    Simulation(toml, tmp_path / "out").run()
+    c = trajectory(tmp_path / "out", "ego")
+    landing = c["vx"] > 12.5
+    ax = c["ax"][landing][:30]
+    da = np.diff(ax)
+    assert not np.any((da[1:] > 0.5) & (da[:-1] < -0.3)), np.round(ax, 2)  # measured: none (two before)
+    assert c["vx"].max() < 15.0 + 0.1  # measured 15.06 / 15.02
+    assert np.all(c["brake"][landing] <= 0.02)
