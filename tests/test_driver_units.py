@@ -223,7 +223,7 @@ def test_a_lane_changes_peak_curvature_is_the_largest_on_its_rest(lc):
 
 def test_the_lane_change_length_covers_the_speed_reached_during_it():
     from vdm_traffic.driver.driver import DriverConfig
-    from vdm_traffic.driver.planner import lane_change_length
+    from vdm_traffic.driver.lane_choice import lane_change_length
     cfg = DriverConfig()
     steady = lane_change_length(3.2, 8.7, cfg)
     accelerating = lane_change_length(3.2, 8.7, cfg, accel=2.9, v_max=13.9)

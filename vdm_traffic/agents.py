@@ -211,7 +211,7 @@ class DynamicEgo(_Agent):
         path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast = plan(
             sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
             self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
-            (self.follow_then, follow_now), allowed, self._plan_settings, self.leader_then)
+            (self.follow_then, follow_now), allowed, self._plan_settings, self.leader_then, self.road)
         self.follow_then, self.leader_then, self.path, self.memory = follow_now, (r.leader, r.leader_speed), path, memory
         self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
         v_target = v_plan

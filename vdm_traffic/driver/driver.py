@@ -45,6 +45,7 @@ class DriverConfig(BaseModel):
     curve_speed_low: float = Field(14.0, ge=0, description="speed up to which curve_lateral_accel holds, m/s")
     curve_speed_high: float = Field(33.3, gt=0, description="speed from which curve_lateral_accel_high holds, m/s")
     curve_decel: float = Field(2.5, gt=0, description="comfortable deceleration to slow down before a curve, m/s^2 (at most the vType's decel)")
+    bend_coast_loss: float = Field(0.15, ge=0, description="a bend is coasted into (off the throttle early, no brake) when that costs at most this much travel time against braking into it, s (0: never)")
     intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed dipping less than this below its recent top is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
     intent_decay: float = Field(0.5, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
     accel_filter_time: float = Field(0.25, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")
@@ -102,6 +103,7 @@ class DriverMemory(NamedTuple):
     lc_from: str = ""  # lane the last lane change left
     lc_started: float = -math.inf  # s, when it began
     curve_limited: bool = False  # the last plan slowed below SUMO's wish for a curve
+    bend_coast: bool = False  # the last plan coasted for a bend ahead (planner, `bend_coast`)
 
 
 def _lane_change_profile(lc: LaneChange, s: float, order: int) -> float:
@@ -192,7 +194,7 @@ def drive_settings(cfg: DriverConfig, mp: ModelParams, k_us: float) -> DriveSett
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
 if DriverMemory._fields != ("lon_integral", "lat_integral", "throttle", "brake", "steer", "hint", "s", "lane_change",
                             "last_lane_change_end", "wish", "wish_since", "accel", "v_intent", "braking", "accel_ff",
-                            "lc_from", "lc_started", "curve_limited"):  # drive() unpacks and builds it positionally
+                            "lc_from", "lc_started", "curve_limited", "bend_coast"):  # drive() unpacks and builds it positionally
     raise ImportError("driver.drive: DriverMemory changed its fields; update drive()")
 if (Projection._fields, LongitudinalCommand._fields) != (("s", "offset", "segment"),
                                                         ("throttle", "brake", "integral", "accel", "braking")):
@@ -225,7 +227,7 @@ def drive(
     # where the front bumper (the point SUMO measures) is relative to the reference path
     x, y, yaw, vx, _, yaw_rate, gear = state
     (lon_integral, lat_integral, throttle, brake, steer, hint, s, lc, last_lc_end, wish, wish_since, accel_before,
-     v_intent, braking, accel_ff, lc_from, lc_started, curve_limited) = memory  # in DriverMemory's order (checked)
+     v_intent, braking, accel_ff, lc_from, lc_started, curve_limited, bend_coast) = memory  # in DriverMemory's order
     (preview_time, steer_rate, d, band, filter_time, time_constant, hold_speed, throttle_rate, brake_rate, lon_gains,
      lat_gains, lat_constants) = drive_settings(cfg, mp, k_us) if settings is None else settings
     if hint is not None and isinstance(path, DrivePath):
@@ -276,10 +278,28 @@ def drive(
     # no integral action while the reference itself moves (lane change): it would wind up
     new_memory = _new_tuple(DriverMemory, (lon_integral, lat_integral if lc is not None else lat_integral_new,
                                            throttle, brake, steer, segment, s, lc, last_lc_end, wish, wish_since,
-                                           lon_accel, v_intent, braking, accel, lc_from, lc_started, curve_limited))
+                                           lon_accel, v_intent, braking, accel, lc_from, lc_started, curve_limited,
+                                           bend_coast))
     return _new_tuple(Actuation, (_new_tuple(Controls, (throttle, brake, steer)), new_memory, offset))
 
 
 def delay_line_for(cfg: DriverConfig) -> deque | None:
     n = round(cfg.reaction_delay / cfg.control_period)
     return deque([Controls(0.0, 0.0, 0.0)] * n) if n > 0 else None
+
+
+def config_table() -> str:
+    """The `[driver]` table of docs/scenario-format.md, from DriverConfig's fields (the docs carry it as is)."""
+    def esc(text: str | None) -> str:
+        return (text or "").replace("|", "\\|")
+    rows = ["| field | default | meaning |", "|---|---|---|"]
+    cfg = DriverConfig()
+    for name, field in DriverConfig.model_fields.items():
+        gains = getattr(cfg, name)
+        if isinstance(gains, BaseModel):  # longitudinal, lateral: their fields in one row
+            fields = type(gains).model_fields
+            rows.append(f"| {name} | {', '.join(f'{k} {getattr(gains, k)}' for k in fields)} | "
+                        + "; ".join(f"{k}: {esc(f.description)}" for k, f in fields.items()) + " |")
+        else:
+            rows.append(f"| {name} | {field.default} | {esc(field.description)} |")
+    return "\n".join(rows)

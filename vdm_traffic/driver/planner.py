@@ -12,8 +12,11 @@ import math
 from bisect import bisect_right
 from typing import NamedTuple, Protocol, Sequence
 
+from vdm_traffic.driver.bend_coast import bend_minima, coast_decel, coast_for_bend
 from vdm_traffic.driver.driver import (DriverConfig, DriverMemory, LaneChange, lane_change_peak_curvature,
                                        lane_change_slope_curvature)
+from vdm_traffic.driver.lane_choice import discretionary_ok, keeps_route, lane_change_length
+from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
 from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, next_target_speed, wish_bound
@@ -22,7 +25,7 @@ from vdm_traffic.driver.speed_profile import (accelerating_profile, body_window_
                                               turn_speed)
 from vdm_traffic.sumo.adapter import EgoReading, SumoError
 from vdm_traffic.sumo.convert import front_from_cog
-from vdm_traffic.vehicle.state import ModelParams, VehicleState
+from vdm_traffic.vehicle.state import ModelParams, Road, VehicleState
 
 PATH_AHEAD_TIME = 8.0  # s of driving a path covers beyond the look-ahead (rebuilt about this often)
 PATH_AHEAD_MIN = 120.0  # m
@@ -85,15 +88,16 @@ class PlanSettings(NamedTuple):
     cog_to_front: float  # m
     lane_change_confirm: float  # s
     lane_change_min_speed: float  # m/s
+    bend_coast_loss: float  # s
 
 
 def plan_settings(cfg: DriverConfig, mp: ModelParams) -> PlanSettings:
     return PlanSettings(cfg.curve_decel, cfg.longitudinal.max_jerk, cfg.accel_filter_time, cfg.longitudinal.hold_speed,
-                        mp.cog_to_front, cfg.lane_change_confirm, cfg.lane_change_min_speed)
+                        mp.cog_to_front, cfg.lane_change_confirm, cfg.lane_change_min_speed, cfg.bend_coast_loss)
 
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
-if DriverMemory._fields[12] != "v_intent" or DriverMemory._fields[17:] != ("curve_limited",):  # plan() builds it
+if DriverMemory._fields[12] != "v_intent" or DriverMemory._fields[17:] != ("curve_limited", "bend_coast"):  # plan() builds it
     raise ImportError("planner.plan: DriverMemory changed its fields; update plan()")
 
 
@@ -102,7 +106,8 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
          vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None,
          follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf,
-         settings: PlanSettings | None = None, leader_then: tuple[str, float] = ("", math.nan)) -> Plan:
+         settings: PlanSettings | None = None, leader_then: tuple[str, float] = ("", math.nan),
+         road: Road = Road()) -> Plan:
     """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
 
     The speed to reach is SUMO's (next_target_speed), capped by the path's speed profile read
@@ -112,9 +117,10 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     follow_target). `allowed_speed`: the speed SUMO lets the ego drive on its lane, m/s (lane limit x
     speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on). `settings`:
     `plan_settings(cfg, mp)`, held by a caller that plans for the same car every step. `leader_then`:
-    the leader's id and speed [m/s] at the last step (a braking leader is not sped up to)."""
+    the leader's id and speed [m/s] at the last step (a braking leader is not sped up to). `road`: the
+    grade the car is on (for its coasting deceleration into a bend, `bend_coast`)."""
     settings = plan_settings(cfg, mp) if settings is None else settings
-    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _ = settings
+    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss = settings
     decel = min(curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt, settings)
@@ -157,19 +163,26 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     if capped:
         v_curve = floor
     curve_limited = v_curve < v_sumo
-    if curve_limited != memory.curve_limited or intent != memory.v_intent:  # one copy per step, not two
-        # _replace(v_intent=intent, curve_limited=curve_limited) positionally (the fields' order checked at import)
-        memory = _new_tuple(DriverMemory, (*memory[:12], intent, *memory[13:17], curve_limited))
     v_target = v_curve if curve_limited else v_sumo
     # the cap's braking, and SUMO accelerating at its bound: rates from the present speed, not speeds to
     # hold (fed back as speed errors they came out k_p a dt stronger, or shaped as small errors weaker:
     # a dawdling SUMO's 1.95 m/s^2 became 1.71)
     rate = (capped and curve_limited) or (not curve_limited and at_bound and v_sumo > vx)
-    coast = (v_follow is not None and reading.leader == leader_then[0]
-             and reading.leader_speed < leader_then[1] - LEADER_BRAKING * dt)
+    # a bend that needs a little less speed: off the throttle early enough to roll into it (no brake, no
+    # two pedal switches), where that costs little time
+    bend = smoothed and v > COAST_MIN_SPEED and bend_coast_loss > 0.0 and coast_for_bend(
+        s_end, v, path.bends, lambda: coast_decel(v, state.gear, mp, road), decel, bend_coast_loss, memory.bend_coast)
+    if bend and v_target > vx:
+        curve_limited = True  # slower than SUMO's wish, for a curve ahead
+    if curve_limited != memory.curve_limited or intent != memory.v_intent or bend != memory.bend_coast:
+        # _replace(v_intent=.., curve_limited=.., bend_coast=..) positionally (one copy; the fields' order checked at import)
+        memory = _new_tuple(DriverMemory, (*memory[:12], intent, *memory[13:17], curve_limited, bend))
+    coast = bend or (v_follow is not None and reading.leader == leader_then[0]
+                     and reading.leader_speed < leader_then[1] - LEADER_BRAKING * dt)
     if coast:
         # behind a braking leader that binds SUMO's wish: Krauss alternates its bounds there (brake hard, accelerate
         # a few tenths of a second, brake again: the roundabout's entry); a driver seeing the brake lights keeps off
+        # (and one rolling into a bend)
         if v_target > vx:
             v_target, rate = vx, False
     peak = lane_change_peak_curvature(memory.lane_change, memory.s) if memory.lane_change is not None else 0.0
@@ -326,7 +339,9 @@ def reference_path(net: PlanNetwork, raw: LanePath, front: tuple[float, float], 
                             cfg.curve_speed_high)
     ds = path.node_spacing
     v_allowed = accelerating_profile(body_window_min(v_allowed, ds, PROFILE_WINDOW), ds, PROFILE_ACCEL)
-    path.profile = braking_profile(v_allowed, ds, decel).tolist()
+    profile = braking_profile(v_allowed, ds, decel)
+    path.profile = profile.tolist()
+    path.bends = bend_minima(profile, path.s[0], ds)
     path.firm_profile = braking_profile(v_allowed, ds, CURVE_BRAKE_MAX * decel).tolist()
     return path
 
@@ -343,47 +358,6 @@ def lane_width(net: PlanNetwork, lane: str) -> float:
         return DEFAULT_LANE_WIDTH
     w = get(lane)
     return w if w > 0.0 else DEFAULT_LANE_WIDTH
-
-
-def lane_change_length(offset: float, v: float, cfg: DriverConfig, accel: float = 0.0,
-                       v_max: float = 0.0) -> float:
-    """Length [m] of a lane change over `offset` m at v m/s: at least lane_change_min_length and
-    lane_change_time of driving, and long enough that the quintic offset profile's peak lateral
-    acceleration 10/sqrt(3) offset v^2/L^2 stays within lane_change_lateral_accel at the speed
-    the ego reaches during it, accelerating at `accel` m/s^2 (to v_max, the lane's limit, if > 0)."""
-    v_top = v
-    for _ in range(2):  # the length sets the duration, the duration the speed reached
-        length = max(cfg.lane_change_min_length, v * cfg.lane_change_time,
-                     v_top * math.sqrt(5.7735 * offset / cfg.lane_change_lateral_accel))
-        v_top = v + accel * length / max(v, 1.0)
-        if v_max > 0.0:
-            v_top = max(min(v_top, v_max), v)
-    return length
-
-
-def discretionary_ok(memory: DriverMemory, cfg: DriverConfig, target_lane: str, t: float,
-                     path: LanePath | None, v: float) -> bool:
-    """A lane change for speed, keep-right or cooperation waits while the driver slows for a curve
-    (now, or within the change's length ahead), brakes harder than lane_change_max_decel, or
-    would go back to the lane it left less than lane_change_reversal_time ago."""
-    if memory.curve_limited or memory.accel < -cfg.lane_change_max_decel:
-        return False
-    if target_lane == memory.lc_from and t - memory.lc_started < cfg.lane_change_reversal_time:
-        return False
-    if isinstance(path, DrivePath):
-        reach = lane_change_length(3.2, v, cfg)
-        for k in range(1, 5):
-            if path.speed(memory.s + reach * k / 4) < v:
-                return False
-    return True
-
-
-def keeps_route(best: dict, lane: str, target: str, ahead: float) -> bool:
-    """A discretionary lane change may not lead into a lane that ends on the route soon
-    (SUMO would then stop the ego at its end, waiting for a change back)."""
-    if target not in best or lane not in best:
-        return False
-    return best[target].length >= min(best[lane].length, ahead + 100.0)
 
 
 def path_from(net: PlanNetwork, ego_id: str, route: Sequence[str], lane: str, route_index: int, ahead: float,
