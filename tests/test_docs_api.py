@@ -35,3 +35,8 @@ def test_examples_found():
 
 def test_docs_list_the_trajectory_columns_as_defined():
     assert markdown_table() in (ROOT / "docs" / "cosim.md").read_text()
+
+
+def test_docs_list_the_driver_fields_with_their_defaults():
+    from vdm_traffic.driver.driver import config_table
+    assert config_table() in (ROOT / "docs" / "scenario-format.md").read_text()
