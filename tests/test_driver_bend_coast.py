@@ -41,16 +41,16 @@ def test_time_lost_by_coasting_is_the_integral(v0, v1, a_coast, a_brake):
 def test_bends_are_the_profile_minima_not_its_ripples():
     p = np.r_[np.full(10, 20.0), np.linspace(20.0, 12.0, 9)[1:], [12.0, 12.0], np.linspace(12.0, 16.0, 5)[1:],
               [15.9, 16.0], np.linspace(16.0, 10.0, 4)[1:], np.full(5, 14.0)]
-    s, v = bend_minima(p, 100.0, 1.0)
+    s, v, lowest = bend_minima(p, 100.0, 1.0)
     first = 10 + 7  # the first node of the 12 m/s plateau
     assert s == [100.0 + first, 100.0 + int(np.argmin(p))]
-    assert v == [12.0, 10.0]
+    assert v == [12.0, 10.0] and lowest == [10.0, 10.0]
     assert 16.0 - 15.9 < BEND_DROP  # the dip to 15.9 is a ripple
-    assert bend_minima(np.full(5, 13.0), 0.0, 1.0) == ([], [])
+    assert bend_minima(np.full(5, 13.0), 0.0, 1.0) == ([], [], [])
 
 
 def test_the_driver_lifts_off_where_coasting_reaches_the_bend():
-    bends = ([100.0], [12.0])
+    bends = ([100.0], [12.0], [12.0])
     v, a_c, a_b = 14.0, 0.8, 2.5
     need = lambda s: (v * v - 12.0 * 12.0) / (2.0 * (100.0 - s))  # noqa: E731
     start = 100.0 - (v * v - 144.0) / (2.0 * COAST_START * a_c)  # where the bend needs COAST_START a_c
@@ -73,8 +73,11 @@ def test_the_driver_lifts_off_where_coasting_reaches_the_bend():
 def test_the_coasting_deceleration_is_asked_only_near_a_bend():
     def refuse() -> float:
         raise AssertionError("coasting deceleration computed for a far bend")
-    assert not coast_for_bend(0.0, 14.0, ([300.0], [12.0]), refuse, 2.5, 0.15, False)
-    assert not coast_for_bend(0.0, 14.0, ([], []), refuse, 2.5, 0.15, False)
+    assert not coast_for_bend(0.0, 14.0, ([300.0], [12.0], [12.0]), refuse, 2.5, 0.15, False)
+    assert not coast_for_bend(0.0, 14.0, ([], [], []), refuse, 2.5, 0.15, False)
+    # the next three bends are all faster than the car: one look-up
+    assert not coast_for_bend(0.0, 14.0, ([50.0, 90.0, 120.0, 150.0], [15.0, 16.0, 14.5, 5.0], [14.5, 5.0, 5.0, 5.0]),
+                              refuse, 2.5, 0.15, False)
 
 
 @pytest.mark.parametrize("v, gear, grade", [(14.0, 2, 0.0), (14.0, 2, 0.05), (25.0, 4, 0.0), (8.0, 1, -0.02),

@@ -46,13 +46,17 @@ BEND_DROP = 0.3  # m/s: a dip of the profile smaller than this below the speed b
 BENDS_AHEAD = 3  # bends checked ahead of the car
 
 
-def bend_minima(profile: np.ndarray, s0: float, h: float) -> tuple[list[float], list[float]]:
+Bends = tuple[list[float], list[float], list[float]]  # arc lengths [m], speeds [m/s], lowest of the next BENDS_AHEAD
+
+
+def bend_minima(profile: np.ndarray, s0: float, h: float) -> Bends:
     """The bends of a speed profile on an even grid (node i at s0 + i h): arc lengths [m] and speeds
     [m/s] of its local minima (the first node of a lowest plateau) at least BEND_DROP below the
-    highest speed since the bend before."""
+    highest speed since the bend before, and per bend the lowest speed of it and the next
+    BENDS_AHEAD - 1 (a car faster than none of them has nothing to coast for: one look-up)."""
     p = np.asarray(profile, float)
     if p.size < 3:
-        return [], []
+        return [], [], []
     d = np.diff(p)
     nodes = np.nonzero((d[:-1] < 0.0) & (d[1:] >= 0.0))[0] + 1
     s_out: list[float] = []
@@ -63,7 +67,7 @@ def bend_minima(profile: np.ndarray, s0: float, h: float) -> tuple[list[float], 
             s_out.append(s0 + i * h)
             v_out.append(float(p[i]))
             start = i
-    return s_out, v_out
+    return s_out, v_out, [min(v_out[j:j + BENDS_AHEAD]) for j in range(len(v_out))]
 
 
 def coast_decel(v: float, gear: int, mp: ModelParams, road: Road) -> float:
@@ -82,27 +86,31 @@ def coasting_time_lost(v0: float, v1: float, a_coast: float, a_brake: float) -> 
     return (1.0 / a_coast - 1.0 / a_brake) * dv * dv / (2.0 * v0)
 
 
-def coast_for_bend(s: float, v: float, bends: tuple[list[float], list[float]], a_coast_of: Callable[[], float],
+def coast_for_bend(s: float, v: float, bends: Bends, a_coast_of: Callable[[], float],
                    a_brake: float, max_loss: float, coasting: bool) -> bool:
     """Whether the car at arc length s [m] and speed v [m/s] coasts (no drive force) for a bend of
     `bends` (`bend_minima`) within the next BENDS_AHEAD. `a_coast_of()`: its coasting deceleration
     [m/s^2] (called only when a bend is near: it costs a few microseconds); `a_brake`: the profile's
     braking into curves [m/s^2]; `max_loss`: the travel time a coasted bend may cost [s]; `coasting`:
     it coasted for a bend in the last step (then kept while the bend needs COAST_HOLD of it)."""
-    s_bends, v_bends = bends
+    s_bends, v_bends, lowest = bends
     i = bisect_right(s_bends, s)
+    if i >= len(s_bends) or lowest[i] >= v:
+        return False
+    share = COAST_HOLD if coasting else COAST_START
+    floor = COAST_MIN_DECEL * share
     a_coast = None
-    for j in range(i, min(i + BENDS_AHEAD, len(s_bends))):
-        v1 = v_bends[j]
+    vv = v * v
+    for s1, v1 in zip(s_bends[i:i + BENDS_AHEAD], v_bends[i:i + BENDS_AHEAD]):
         if v1 >= v:
             continue
-        need = (v * v - v1 * v1) / (2.0 * (s_bends[j] - s))  # m/s^2 from here to the bend
-        if need < COAST_MIN_DECEL * (COAST_HOLD if coasting else COAST_START):
+        need = (vv - v1 * v1) / (2.0 * (s1 - s))  # m/s^2 from here to the bend
+        if need < floor:
             continue
         if a_coast is None:
             a_coast = a_coast_of()
             if a_coast < COAST_MIN_DECEL:
                 return False
-        if need >= a_coast * (COAST_HOLD if coasting else COAST_START) and coasting_time_lost(v, v1, a_coast, a_brake) <= max_loss:
+        if need >= a_coast * share and coasting_time_lost(v, v1, a_coast, a_brake) <= max_loss:
             return True
     return False

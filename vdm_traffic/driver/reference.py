@@ -264,7 +264,7 @@ class DrivePath(GridLine, LanePath):
         self._caps = {}
         self.profile: list[float] | None = None  # m/s per node, the speed the path allows (set by the planner)
         self.firm_profile: list[float] | None = None  # m/s per node, the fastest from which firm braking keeps to it
-        self.bends: tuple[list[float], list[float]] = ([], [])  # arc lengths [m] and speeds [m/s] of the profile's minima
+        self.bends: tuple[list[float], ...] = ([], [], [])  # the profile's minima (`bend_coast.bend_minima`)
 
 
 def resample(path: LanePath, s_from: float, h: float = STEP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
