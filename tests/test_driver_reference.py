@@ -189,6 +189,19 @@ def test_intention_ignores_dawdle_dips_but_passes_real_drops():
     assert f == 18.0
 
 
+def test_intention_at_low_speed_filters_only_without_a_leader_close():
+    """A junction turn at 3 m/s: SUMO's wish alternating 3.12 / 3.19 (Monaco's hairpin) is jitter
+    without a leader; behind one closer than FILTER_GAP (a queue) and when stopping it is followed."""
+    from vdm_traffic.driver.sumo_wish import FILTER_GAP, FILTER_STOP_SPEED
+    cfg, mem = DriverConfig(), DriverMemory()
+    for gap, filtered in ((math.nan, True), (FILTER_GAP + 5.0, True), (FILTER_GAP - 5.0, False)):
+        m = mem._replace(v_intent=intention(3.19, mem, cfg, 0.1, gap=gap))
+        f = intention(3.12, m, cfg, 0.1, gap=gap)
+        assert f == (pytest.approx(3.19 - cfg.intent_decay * 0.1) if filtered else 3.12)
+    m = mem._replace(v_intent=intention(1.1, mem, cfg, 0.1))
+    assert intention(FILTER_STOP_SPEED - 0.05, m, cfg, 0.1) == FILTER_STOP_SPEED - 0.05  # stopping
+
+
 def test_lane_change_length_keeps_its_lateral_acceleration():
     cfg = DriverConfig()
     for v in (3.0, 10.0, 20.0, 33.0):

@@ -132,7 +132,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
                              cf_accel_mean)
     if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now
         v_sumo, at_bound = v_follow
-    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound)
+    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound, reading.gap)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
     smoothed = isinstance(path, DrivePath)

@@ -9,7 +9,9 @@ import math
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 
-FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered
+FILTER_MIN_SPEED = 5.0  # m/s: below it SUMO's wish is followed unfiltered behind a leader closer than FILTER_GAP
+FILTER_GAP = 20.0  # m
+FILTER_STOP_SPEED = 1.0  # m/s: below it (stopping, moving off) SUMO's wish is followed unfiltered
 
 
 BOUND_BAND = 1e-3  # m/s: a wish this close to a bound is at it
@@ -104,16 +106,21 @@ def land_on(v_target: float, v_top: float, v: float, accel: float, lag: float, j
 
 
 def intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float,
-               at_bound: bool = False) -> float:
+               at_bound: bool = False, gap: float = math.nan) -> float:
     """SUMO's intention without its noise. Krauss' dawdling only ever lowers the wish, by a
     random amount up to sigma accel dt in each step: the intention holds the recent top of the
     wish (it rises with SUMO's wish at once and sinks at no more than intent_decay) but stays
     within intent_band above it, so a real drop (braking for a leader, a light) passes with at
-    most the band's lag. Below FILTER_MIN_SPEED (stopping, creeping) and where SUMO accelerates
-    or brakes at its bound (its wish is then a rate from the present speed) SUMO's wish is
-    taken as it is."""
+    most the band's lag. SUMO's wish is taken as it is where SUMO accelerates or brakes at its bound
+    (its wish is then a rate from the present speed), below FILTER_STOP_SPEED (stopping, moving off),
+    and below FILTER_MIN_SPEED behind a leader closer than FILTER_GAP m (`gap`, nan: none; creeping up
+    a queue, where the wish's steps are the leader's). Without a leader close the jitter is filtered
+    down to FILTER_STOP_SPEED: in a junction turn at 3 m/s SUMO's wish alternates 3.12 / 3.19 m/s,
+    and taken as it is, a one-step demand of 1 m/s^2 each time, it had the car braking and
+    accelerating by turns (Monaco's hairpin, 4 pedal switches in 4 s)."""
     f = memory.v_intent
-    if not math.isfinite(f) or v_sumo < FILTER_MIN_SPEED or at_bound:
+    slow = v_sumo < FILTER_MIN_SPEED and (v_sumo < FILTER_STOP_SPEED or gap < FILTER_GAP)
+    if not math.isfinite(f) or slow or at_bound:
         f = v_sumo
     else:
         f = min(max(v_sumo, f - cfg.intent_decay * dt), v_sumo + cfg.intent_band)
