@@ -177,3 +177,15 @@ def test_edge_bank_and_friction_reach_the_vehicle_model():
     assert road.road(0.05, "fwd_climb") == (0.05, 0.04, 0.0)
     assert road.road(0.05, "fwd_descent") == (0.05, 0.0, 0.35)
     assert road.road(0.05, ":junction_0") == (0.05, 0.0, 0.0)
+
+
+def test_seed_on_the_command_line_overrides_the_scenarios(tmp_path):
+    """`run --seed N` is the scenario with [sumo] seed = N: recorded in summary.json, the same
+    traffic for the same seed, other traffic for another (SUMO's dawdling draws)."""
+    hm = SHIPPED / "highway_merge" / "scenario.toml"
+    runs = {name: run_scenario(hm, tmp_path / name, "--duration", "75", *extra)
+            for name, extra in (("s7", ("--seed", "7")), ("s7b", ("--seed", "7")), ("own", ()))}
+    assert runs["s7"]["seed"] == 7 and runs["own"]["seed"] == 42
+    ahead = {name: trajectory(tmp_path / name, "ego")["leader_speed"] for name in runs}  # the traffic the ego meets
+    assert np.array_equal(ahead["s7"], ahead["s7b"], equal_nan=True)
+    assert not np.array_equal(ahead["s7"], ahead["own"], equal_nan=True)

@@ -87,6 +87,12 @@ def test_driving_quality_tool_prints_a_row_per_scenario():
     cells = rows[0].split(" | ")
     assert float(cells[2]) == pytest.approx(1.0, abs=0.1)  # travel time dynamic / kinematic
     assert cells[-1] == "arrived/arrived"
+    # --seeds: once per SUMO seed (the figures move with the traffic's draws)
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "driving_quality.py"), "--only", "roundabout",
+                           "--no-shared", "--seeds", "3", "4"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert [line.split(" | ")[0] for line in proc.stdout.splitlines() if line.startswith("roundabout")] == [
+        "roundabout-seed3", "roundabout-seed4"]
 
 
 def test_a_hairpin_tighter_than_full_lock_is_driven_at_the_full_lock_turns_speed(tmp_path, sedan_mp):

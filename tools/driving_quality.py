@@ -18,7 +18,9 @@ present, the real maps of tests/test_shared_scenarios.py, each in both modes thr
   lc / rev    lane changes (same-edge lane index changes) / A->B->A reversals within 30 s
   off_rms/max lateral offset from SUMO's lane centre (summary metrics: outside lane changes and junctions)
 
-Usage: python tools/driving_quality.py [--only NAME ...] [--no-shared] [--keep DIR] [--json FILE]
+Usage: python tools/driving_quality.py [--only NAME ...] [--no-shared] [--seeds N ...] [--keep DIR] [--json FILE]
+(--seeds: each scenario once per SUMO seed, instead of its own; the figures move with the traffic's
+draws, so a change is judged over several.)
 """
 
 from __future__ import annotations
@@ -55,9 +57,10 @@ def scenarios(only: list[str] | None, shared: bool, work: Path) -> dict[str, Pat
     return {k: v for k, v in found.items() if not only or k in only}
 
 
-def run(scenario: Path, mode: str, out: Path) -> dict:
+def run(scenario: Path, mode: str, out: Path, seed: int | None = None) -> dict:
     proc = subprocess.run([sys.executable, "-m", "vdm_traffic.cli", "run", str(scenario), "--mode", mode,
-                           "--out", str(out), "--quiet"], capture_output=True, text=True, cwd=ROOT)
+                           "--out", str(out), "--quiet", *(("--seed", str(seed)) if seed is not None else ())],
+                          capture_output=True, text=True, cwd=ROOT)
     if not (out / "summary.json").is_file():
         raise RuntimeError(f"{scenario} ({mode}) wrote no summary: {proc.stderr.strip()[-400:]}")
     return json.loads((out / "summary.json").read_text())
@@ -137,13 +140,15 @@ def quality(c: dict[str, np.ndarray], dt: float) -> dict[str, float]:
     return q
 
 
-def measure(name: str, scenario: Path, work: Path, keep: Path | None) -> list[dict]:
+def measure(name: str, scenario: Path, work: Path, keep: Path | None, seed: int | None = None) -> list[dict]:
     base = keep or work
-    summaries = {mode: run(scenario, mode, base / f"{name}-{mode}") for mode in ("dynamic", "kinematic")}
+    if seed is not None:
+        name = f"{name}-seed{seed}"
+    summaries = {mode: run(scenario, mode, base / f"{name}-{mode}", seed) for mode in ("dynamic", "kinematic")}
     rows = []
     for ego, dyn in summaries["dynamic"]["egos"].items():
         kin = summaries["kinematic"]["egos"].get(ego, {})
-        row = {"scenario": name, "ego": ego}
+        row = {"scenario": name, "ego": ego, "seed": summaries["dynamic"]["seed"]}
         for mode, s in summaries.items():
             c = trajectory(base / f"{name}-{mode}", ego)
             q = quality(c, s["step_length"])
@@ -172,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", nargs="*", help="scenario names (folder names; bologna, hamburg, ingolstadt, monaco)")
     ap.add_argument("--no-shared", action="store_true", help="skip the real maps of ../shared/scenarios")
+    ap.add_argument("--seeds", nargs="+", type=int, help="run each scenario with each of these SUMO seeds")
     ap.add_argument("--keep", type=Path, help="keep the runs in this directory")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON")
     args = ap.parse_args(argv)
@@ -181,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
             args.keep.mkdir(parents=True, exist_ok=True)
         rows = []
         for name, scenario in scenarios(args.only, not args.no_shared, work).items():
-            rows.extend(measure(name, scenario, work, args.keep))
+            for seed in args.seeds or [None]:
+                rows.extend(measure(name, scenario, work, args.keep, seed))
     head = ["scenario", "ego", "tt_ratio", "curve%", "ay_p99", "ay_excess", "hard_brk", "jerk_rms", "pedal/min",
             "rpm", "lc", "rev", "lc_ay", "off_rms", "off_max", "ax_min", "end"]
     print("dynamic ego (kinematic = SUMO's own ego in brackets)")

@@ -80,7 +80,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from vdm_traffic.scenario import check_with_sumo
 
-    scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode)
+    scn = load_scenario(args.scenario, duration=args.duration, mode=args.mode, seed=args.seed)
     out = Path(args.out) if args.out else default_run_dir(scn.path, scn.spec.driver.mode)
     check_out_dir(out, "run", force=bool(args.out) or args.force)
     if args.gui and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
@@ -106,7 +106,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     try:
         result = compare(Path(args.scenario), Path(args.out), duration=args.duration, progress=not args.quiet,
-                         record_traffic=args.record_traffic, check_sumo=True)
+                         record_traffic=args.record_traffic, check_sumo=True, seed=args.seed)
     except RuntimeError as err:  # a child run crashed: its reason, one line
         print(f"vdm-traffic: compare failed: {str(err).splitlines()[0] if str(err) else err!r}", file=sys.stderr)
         return 1
@@ -177,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace an earlier run in the default output directory (an explicit --out of a run is "
                         "replaced anyway)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
+    p.add_argument("--seed", type=int, help="SUMO's random seed (overrides the scenario's [sumo] seed)")
     p.add_argument("--gui", action="store_true", help="watch in sumo-gui (socket TraCI; slower)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
@@ -186,6 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output directory (new, empty, or an earlier compare's)")
     p.add_argument("--duration", type=float, help="simulated seconds (overrides the scenario)")
+    p.add_argument("--seed", type=int, help="SUMO's random seed for both runs (overrides the scenario's)")
     p.add_argument("--quiet", action="store_true", help="no progress")
     p.add_argument("--record-traffic", action="store_true",
                    help="also write all vehicles' FCD (traffic_fcd.xml) to check the traffic is identical")

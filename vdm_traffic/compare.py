@@ -61,7 +61,8 @@ def _check_out_dir(out_dir: Path, force: bool = True) -> None:
 
 
 def compare(scenario_path: Path, out_dir: Path, duration: float | None = None, progress: bool = True,
-            record_traffic: bool = False, check_sumo: bool = False, force: bool = True) -> CompareResult:
+            record_traffic: bool = False, check_sumo: bool = False, force: bool = True,
+            seed: int | None = None) -> CompareResult:
     """Run the scenario kinematic then dynamic into out_dir/<mode>/, then write the metrics tables,
     plots and report.md. Bad input (scenario, duration, out_dir) raises InputError before anything
     is written. A run that fails inside SUMO still gives its directory (summary.json says why)
@@ -70,7 +71,7 @@ def compare(scenario_path: Path, out_dir: Path, duration: float | None = None, p
     out_dir = Path(out_dir).resolve()
     from vdm_traffic.scenario import load_scenario
 
-    scenarios = {m: load_scenario(scenario_path, duration=duration, mode=m) for m in MODES}
+    scenarios = {m: load_scenario(scenario_path, duration=duration, mode=m, seed=seed) for m in MODES}
     _check_out_dir(out_dir, force)
     if check_sumo:  # what only SUMO can judge, before anything is written
         from vdm_traffic.scenario import check_with_sumo
@@ -96,7 +97,7 @@ def compare(scenario_path: Path, out_dir: Path, duration: float | None = None, p
         run_dir = out_dir / mode
         if progress:
             print(f"[{i}/2] {mode} run -> {run_dir}", file=sys.stderr, flush=True)
-        summaries[mode] = _run_child(scenario_path, mode, run_dir, duration, progress, record_traffic)
+        summaries[mode] = _run_child(scenario_path, mode, run_dir, duration, progress, record_traffic, seed)
         runs[mode] = run_dir
         s = summaries[mode]
         info["runs"][mode] = {"dir": mode, "failure": s.get("failure"),
@@ -121,9 +122,10 @@ def compare(scenario_path: Path, out_dir: Path, duration: float | None = None, p
 # -- the child process ------------------------------------------------------------------------
 
 def _run_child(scenario: Path, mode: str, run_dir: Path, duration: float | None, progress: bool,
-               record_traffic: bool) -> dict[str, Any]:
+               record_traffic: bool, seed: int | None = None) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "vdm_traffic.compare", str(scenario), mode, str(run_dir),
-           "" if duration is None else repr(float(duration)), "1" if progress else "0", "1" if record_traffic else "0"]
+           "" if duration is None else repr(float(duration)), "1" if progress else "0", "1" if record_traffic else "0",
+           "" if seed is None else str(seed)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(Path(__file__).resolve().parents[1])] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
                                                       if p])}
@@ -140,13 +142,14 @@ def _run_child(scenario: Path, mode: str, run_dir: Path, duration: float | None,
 
 
 def _child(argv: list[str]) -> int:
-    """python -m vdm_traffic.compare SCENARIO MODE RUN_DIR DURATION|'' PROGRESS(0/1) RECORD_TRAFFIC(0/1)"""
-    scenario, mode, run_dir, duration, progress, record = argv
+    """python -m vdm_traffic.compare SCENARIO MODE RUN_DIR DURATION|'' PROGRESS(0/1) RECORD_TRAFFIC(0/1) SEED|''"""
+    scenario, mode, run_dir, duration, progress, record, seed = argv
     run_dir_p = Path(run_dir)
     from vdm_traffic.scenario import load_scenario
     from vdm_traffic.simulation import Simulation
 
-    scn = load_scenario(scenario, duration=float(duration) if duration else None, mode=mode)
+    scn = load_scenario(scenario, duration=float(duration) if duration else None, mode=mode,
+                        seed=int(seed) if seed else None)
     if record == "1":  # SUMO also writes all vehicles' FCD into the run directory
         scn = dataclasses.replace(scn, traffic_fcd=run_dir_p / TRAFFIC_FCD)
     run_dir_p.mkdir(parents=True, exist_ok=True)

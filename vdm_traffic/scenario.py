@@ -277,8 +277,8 @@ def _read_raw(path: Path) -> dict[str, Any]:
 
 
 def load_scenario(path: str | Path, duration: float | None = None, mode: str | None = None,
-                  patch: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> Scenario:
-    """Read and check a scenario file; `duration` and `mode` override the file's values, `patch`
+                  patch: Callable[[dict[str, Any]], dict[str, Any]] | None = None, seed: int | None = None) -> Scenario:
+    """Read and check a scenario file; `duration`, `mode` and `seed` override the file's values, `patch`
     may change the raw TOML data before validation (batch runs: seed, vehicle, overrides)."""
     path = Path(path).resolve()
     raw = _read_raw(path)
@@ -288,6 +288,10 @@ def load_scenario(path: str | Path, duration: float | None = None, mode: str | N
         raw.setdefault("sumo", {})["duration"] = duration
     if mode is not None:
         raw.setdefault("driver", {})["mode"] = mode
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+            raise InputError(f"--seed must be an integer in [0, {MAX_SEED}], got {seed}")
+        raw.setdefault("sumo", {})["seed"] = seed
     if patch is not None:
         raw = patch(raw)
     check_finite(raw, str(path))
