@@ -43,10 +43,7 @@ def _no_collision(out):
 # -- 1. a lane change SUMO reports blocked while the ego is still on its lane goes back -------------
 @pytest.mark.parametrize("fast_pos", [
     80.0,  # blocked 0.5 s into the change, 0.09 m across
-    65.0,  # 1.1 s, 0.58 m
-    pytest.param(60.0, marks=pytest.mark.xfail(strict=True, reason=(
-        "blocked 1.5 s into the change, 1.15 m across: the return keeps the line's lateral speed and "
-        "overshoots to 1.98 m, SUMO has the ego on a_1 for 1.0 s with the fast car closing in"))),
+    65.0,  # 1.1 s, 0.58 m (the body's edge 1.48 m from the lane centre: still in a_0)
 ])
 def test_a_blocked_lane_change_goes_back_and_is_made_later(tmp_path, fast_pos):
     out = tmp_path / "out"
@@ -91,6 +88,60 @@ def test_a_blocked_lane_change_goes_back_and_is_made_later(tmp_path, fast_pos):
     later = [i for i in range(len(t)) if t[i] > passed and lane[i] == "a_1"]
     assert later, "the ego never changed to a_1 after the fast car had passed"
     assert "b_0" in lane[later[0]:]
+
+
+def test_a_change_blocked_only_by_the_follower_once_the_body_is_across_is_completed(tmp_path):
+    """Blocked 1.5 s into the change, 1.15 m across (the body 0.45 m into a_1; past planner.LC_COMMITTED):
+    SUMO's block is the fast car behind (its secure gap for an instantaneous change), and the change is
+    made, not called off half-way (before: the return overshot to 1.98 m, and on the busy motorway of
+    highway_merge such returns ended at the merge lane's end, standing). The fast car brakes for the ego
+    within its vType's decel (4.5 m/s^2), no emergency braking, no collision, the gap never below 20 m."""
+    from vdm_traffic.driver.planner import LC_COMMITTED
+    out = tmp_path / "out"
+    seen = b.probe(b.blocked_change(tmp_path, 60.0), out, 25.0, ("fast",))
+    steps = seen["steps"]
+    lane = [s[1] for s in steps]
+    blocked = np.array([s[4] for s in steps])
+    first_blocked = _first((i for i in range(len(steps)) if blocked[i] & 1), "SUMO reported the change blocked")
+    assert blocked[first_blocked] & 4  # by the follower alone (adapter.blocked_bits)
+    on_target = _first((i for i in range(len(steps)) if lane[i] == "a_1"), "the ego reached a_1")
+    assert "a_0" not in lane[on_target:]  # and stayed there (then b_0)
+    assert LC_COMMITTED == pytest.approx(0.35)
+    fast = [f for f in seen["others"]["fast"] if f[1] == "a_1"]
+    t_f, p_f = np.array([f[0] for f in fast]), np.array([f[2] for f in fast])
+    v_f = np.diff(p_f) / np.diff(t_f)
+    assert np.min(np.diff(v_f) / np.diff(t_f[1:])) >= -4.5 - 0.05
+    t_e = np.array([s[0] for i, s in enumerate(steps) if lane[i] == "a_1"])
+    p_e = np.array([s[2] for i, s in enumerate(steps) if lane[i] == "a_1"])
+    both = (t_f >= t_e[0]) & (t_f <= t_e[-1])
+    assert np.min(np.interp(t_f[both], t_e, p_e) - EGO_LENGTH - p_f[both]) >= 20.0
+    c = trajectory(out, "ego")
+    assert np.max(np.abs(c["ay"])) <= 1.5  # no swerve back
+    _no_collision(out)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["egos"]["ego"]["emergency_brakings_near_ego"] == 0
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_merging_onto_a_busy_motorway_neither_stalls_nor_turns_back(tmp_path, seed):
+    """highway_merge with other SUMO seeds than its own (42): the merge lane's change was called off
+    half-way when SUMO found the target lane's follower too close (seed 3), or went back and forth at
+    the merge lane's end, standing, for 200 s (seed 1: the ego never arrived). Now it merges like SUMO's
+    own ego: travel time within 3 % of it, no lane-change reversal, no hard braking of its own."""
+    from cosim_helpers import SHIPPED
+    hm = SHIPPED / "highway_merge" / "scenario.toml"
+    times = {}
+    for mode in ("dynamic", "kinematic"):
+        s = run_scenario(hm, tmp_path / mode, "--seed", str(seed), "--mode", mode)
+        ego = s["egos"]["ego"]
+        assert ego["end_reason"] == "arrived" and ego["collisions"] == 0, ego
+        times[mode] = ego["travel_time_s"]
+    assert times["dynamic"] <= 1.03 * times["kinematic"]
+    c = trajectory(tmp_path / "dynamic", "ego")
+    merging = np.array([str(x).startswith("hw_merge") for x in c["lane"]])
+    assert np.min(c["vx"][merging]) > 15.0  # never slowed towards the merge lane's end
+    assert np.min(c["ax"]) >= -3.0
+    assert np.max(np.abs(c["ay"])) <= 2.5  # no swerve back
 
 
 # -- 2. held at its lane's end for a change: the car creeps into it at CREEP_SPEED -------------------

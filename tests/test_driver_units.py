@@ -119,6 +119,21 @@ def test_lane_change_wish_decoding():
     assert lane_change_wish(LEFT | SPEEDGAIN, RIGHT | STRATEGIC) == (-1, False, True)  # the route wins
 
 
+def test_blocked_bits_tell_a_follower_block_apart():
+    """SUMO's LCA_BLOCKED_BY_{LEFT,RIGHT}_{LEADER,FOLLOWER} (512, 1024, 2048, 4096), LCA_OVERLAPPING (8192),
+    LCA_INSUFFICIENT_SPACE (16384): 1 / 2 for any block left / right, + 4 / 8 when the follower alone blocks."""
+    from vdm_traffic.sumo.adapter import blocked_bits
+    LEFT, RIGHT = 2, 4
+    assert blocked_bits(LEFT, RIGHT) == 0
+    assert blocked_bits(LEFT | 1024, 0) == 1 | 4  # the left follower
+    assert blocked_bits(LEFT | 512, 0) == 1  # the left leader
+    assert blocked_bits(LEFT | 512 | 1024, 0) == 1  # both
+    assert blocked_bits(LEFT | 1024 | 8192, 0) == 1  # and overlapping
+    assert blocked_bits(0, RIGHT | 4096) == 2 | 8
+    assert blocked_bits(0, RIGHT | 16384) == 2
+    assert blocked_bits(LEFT | 1024, RIGHT | 2048) == 1 | 4 | 2
+
+
 def test_pedals_for_force_invert_the_wheel_forces():
     """The map without engine drag (with it: tests/test_engine_drag.py)."""
     from vdm_traffic.vehicle.inverse import pedals_for_force

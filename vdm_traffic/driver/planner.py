@@ -47,6 +47,8 @@ LEADER_BRAKING = 2.0  # m/s^2: a leader slowing harder than this brakes (Krauss'
 CREEP_SPEED = 1.5  # m/s: a lane change SUMO waits for at standstill rolls on at this speed
 CREEP_ROOM = 2.0  # m of path, and of gap to a leader, the creep needs
 CREEP_END = 3.0  # m: this close to its lane's end the car is held there by SUMO
+LC_COMMITTED = 0.35  # of a lane change's length: from here its body reaches into the target lane (quintic: 24 % of
+# the offset), and a follower there that SUMO finds too close is left to brake for it (no abort mid-change)
 DEFAULT_LANE_WIDTH = 3.2  # m, when the network does not say
 DEFAULT_VEHICLE_WIDTH = 1.8  # m
 
@@ -211,8 +213,13 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
 def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMemory) -> bool:
     """Held at the end of the lane it leaves for a change the route needs, with the target lane's
     path ahead and no leader close."""
-    at_end = bool(r.lane) and net.lane_length(r.lane) - r.lane_pos < CREEP_END
-    return (at_end and r.wish_strategic and path.length - memory.s > CREEP_ROOM and not r.gap < CREEP_ROOM)
+    return (_held_at_end(net, r) and r.wish_strategic and path.length - memory.s > CREEP_ROOM
+            and not r.gap < CREEP_ROOM)
+
+
+def _held_at_end(net: PlanNetwork, r: EgoReading) -> bool:
+    """SUMO holds the car at its lane's end (a lane that ends on its route: it waits for a change)."""
+    return bool(r.lane) and net.lane_length(r.lane) - r.lane_pos < CREEP_END
 
 
 def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReading, state: VehicleState,
@@ -226,10 +233,18 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
     if lc is not None and lc.done(memory.s):
         memory = memory._replace(lane_change=None, last_lane_change_end=t)
     elif (lc is not None and r.lane and r.blocked & (1 if lc.initial_offset < 0.0 else 2)
-          and r.lane != path.lane_at(memory.s)):
+          and r.lane != path.lane_at(memory.s) and not _held_at_end(net, r)
+          and not (r.blocked & (4 if lc.initial_offset < 0.0 else 8)
+                   and memory.s - lc.start_s >= LC_COMMITTED * lc.length)):
         # SUMO still has the ego on the lane it leaves and a change now would be blocked (a car
         # alongside, no gap; SUMO changes lanes only into a gap): back to the lane it leaves, the
-        # same way (SUMO asks again when there is a gap, after the cooldown)
+        # same way (SUMO asks again when there is a gap, after the cooldown). Not where SUMO holds
+        # the car at the end of its lane: there the change waits (standing, it does not progress)
+        # and creeps on when SUMO sees a gap again; going back and starting anew each time, the
+        # 8 m from standstill never fitted a gap of dense traffic (highway_merge, seed 1: the ego
+        # stood at the merge lane's end for 200 s). Nor past LC_COMMITTED of the change when only
+        # the target lane's follower blocks it (SUMO judges an instantaneous change): a merge
+        # called off half-way swerved back at 2.7 m/s^2 and stopped at the merge lane's end (seed 3)
         path, memory = _change_to(net, ego_id, route, r, r.lane, None, path, memory, _front(state, mp), cfg, mp,
                                   decel, width, v, ahead)
         return path, memory._replace(last_lane_change_end=t), True

@@ -43,6 +43,7 @@ SPEED_MODE_CAR_FOLLOWING = 31  # safe speed, accel/decel limits, right of way, r
 LANE_CHANGE_MODE_WISH_ONLY = 0  # SUMO changes no lane itself; its model still computes its wish
 LCA_STAY, LCA_LEFT, LCA_RIGHT = 1, 2, 4
 LCA_BLOCKED = 512 | 1024 | 2048 | 4096 | 8192 | 16384  # blocked by leader/follower, overlapping, no space
+LCA_BLOCKED_BY_FOLLOWER = 1024 | 4096  # (left, right): the target lane's follower would have to brake too hard
 LCA_URGENT = 256
 LCA_STRATEGIC = 8
 
@@ -54,6 +55,17 @@ class SumoError(Exception):
 def sumo_binary(name: str = "sumo") -> str:
     """Path of a SUMO program (sumo, sumo-gui, netconvert, ...) shipped by the eclipse-sumo wheel."""
     return str(Path(_sumo_pkg.SUMO_HOME) / "bin" / name)
+
+
+def blocked_bits(left: int, right: int) -> int:
+    """`EgoReading.blocked` from getLaneChangeState(veh, +1)[0] and (veh, -1)[0]: 1 left, 2 right (blocked for
+    any reason), 4 left, 8 right (blocked by the target lane's follower alone)."""
+    out = (1 if left & LCA_BLOCKED else 0) | (2 if right & LCA_BLOCKED else 0)
+    if left & LCA_BLOCKED and not left & LCA_BLOCKED & ~LCA_BLOCKED_BY_FOLLOWER:
+        out |= 4
+    if right & LCA_BLOCKED and not right & LCA_BLOCKED & ~LCA_BLOCKED_BY_FOLLOWER:
+        out |= 8
+    return out
 
 
 def lane_change_wish(left: int, right: int) -> tuple[int, bool, bool]:
@@ -319,7 +331,7 @@ class Sumo(SumoSession):
             x, y, z, yaw, speed, accel, lane, index, edge, lane_pos, lateral,
             math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
             wish, urgent, strategic, v.getRouteIndex(veh),
-            (1 if left & LCA_BLOCKED else 0) | (2 if right & LCA_BLOCKED else 0),
+            blocked_bits(left, right),
         ))
 
     def accel_limits(self, veh: str) -> tuple[float, float, float]:

@@ -28,7 +28,8 @@ class EgoReading(NamedTuple):
     wish_urgent: bool
     wish_strategic: bool  # the wish serves the route (not speed gain, keep-right or cooperation)
     route_index: int
-    blocked: int = 0  # a change now would be blocked (by a leader, follower or no space): 1 left, 2 right, 3 both
+    blocked: int = 0  # a change now would be blocked (by a leader, follower or no space): 1 left, 2 right; + 4 left,
+    # + 8 right where only the target lane's follower blocks it (`adapter.blocked_bits`)
 
 
 class BestLane(NamedTuple):
