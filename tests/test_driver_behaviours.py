@@ -13,7 +13,8 @@ import pytest
 import behaviour_nets as b
 from cosim_helpers import run_scenario, trajectory
 from vdm_traffic.driver.driver import DriverConfig
-from vdm_traffic.driver.planner import CREEP_SPEED, CURVE_BRAKE_MAX, LC_SPEED_MARGIN
+from vdm_traffic.driver.lane_choice import LC_SPEED_MARGIN
+from vdm_traffic.driver.planner import CREEP_SPEED, CURVE_BRAKE_MAX
 from vdm_traffic.driver.sumo_wish import next_target_speed
 
 pytestmark = pytest.mark.sumo

@@ -258,3 +258,16 @@ def test_a_path_extended_keeps_the_lanes_behind_the_ego():
     path = path_from(net, "ego", route, "b_0", 1, 150.0, SimpleNamespace(lanes=("b_0", "c_0")), behind=behind)
     assert path.lanes[:4] == (*behind, "b_0")
     assert path.lane_starts[3] == pytest.approx(sum(shape_length(net.lane_shape(b)) for b in behind))
+
+
+def test_the_lane_change_speed_keeps_curve_and_change_within_the_curves_lateral_acceleration():
+    from vdm_traffic.driver.lane_choice import LC_SPEED_MARGIN, lane_change_speed
+    a_lc, a_y = 1.5, 4.0
+    peak = 0.02  # 1/m: an 8 m change's |d''|
+    alone = LC_SPEED_MARGIN * math.sqrt(a_lc / peak)
+    assert lane_change_speed(peak, math.inf, a_lc, a_y) == pytest.approx(alone)  # on a straight: the change's own cap
+    kappa = 0.035  # a bend of R 29 m, v_curve = sqrt(4 / 0.035) = 10.7 m/s
+    v = lane_change_speed(peak, math.sqrt(a_y / kappa), a_lc, a_y)
+    assert v * v * (kappa + peak) == pytest.approx(a_y)  # v^2 (kappa + d'') = a_y exactly
+    assert v < alone
+    assert lane_change_speed(peak, 0.5, a_lc, a_y) == pytest.approx(alone)  # a braking floor near standstill

@@ -9,6 +9,21 @@ from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 from vdm_traffic.driver.path import LanePath
 from vdm_traffic.driver.reference import DrivePath
 
+LC_SPEED_MARGIN = 1.25  # x the speed a lane change's profile was planned for: the fastest during it
+
+
+def lane_change_speed(peak: float, v_curve: float, a_lc: float, a_curve: float) -> float:
+    """The fastest [m/s] during a lane change whose offset profile has the largest |d''| `peak` [1/m]
+    on what remains of it: LC_SPEED_MARGIN x the speed at which that alone gives a_lc
+    (lane_change_lateral_accel), and no faster than the path's curve and the change's curvature together
+    allow, v^2 (kappa + d'') <= a_curve, i.e. 1 / v^2 = 1 / v_curve^2 + d'' / a_curve, v_curve being the
+    speed the path allows here [m/s] (a change the route needs, through a bend: Monaco, seed 3, |a_y|
+    4.1 m/s^2 before, 3.25 with it). Not where v_curve is a step's braking floor near standstill."""
+    v = LC_SPEED_MARGIN * math.sqrt(a_lc / peak)
+    if v_curve > 1.0:
+        v = min(v, (1.0 / (v_curve * v_curve) + peak / a_curve) ** -0.5)
+    return v
+
 
 def lane_change_length(offset: float, v: float, cfg: DriverConfig, accel: float = 0.0,
                        v_max: float = 0.0) -> float:

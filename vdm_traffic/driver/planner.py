@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol, Sequence
 from vdm_traffic.driver.bend_coast import bend_minima, coast_decel, coast_for_bend
 from vdm_traffic.driver.driver import (DriverConfig, DriverMemory, LaneChange, lane_change_peak_curvature,
                                        lane_change_slope_curvature)
-from vdm_traffic.driver.lane_choice import discretionary_ok, keeps_route, lane_change_length
+from vdm_traffic.driver.lane_choice import discretionary_ok, keeps_route, lane_change_length, lane_change_speed
 from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
@@ -39,7 +39,6 @@ PROFILE_ACCEL = 2.6  # m/s^2: the profile rises no faster than this (out of and 
 PROFILE_LEAD = 0.5  # s: the profile is read this far ahead (the longitudinal filters' lag)
 LOCK_STEER = 0.9  # |steer| from which the car is at (near) full lock and may turn tighter than its path
 LOCK_EASE = 1.0  # m/s^2: above the speed its own turn allows at lock, the car slows at this (easing off, no brake pulse)
-LC_SPEED_MARGIN = 1.25  # x the speed a lane change's profile was planned for: the fastest during it
 CURVE_BRAKE_MAX = 1.4  # x curve_decel: the hardest braking for a curve (a path rebuilt with a tighter line)
 STANDSTILL_GAP = 1.0  # m (beyond SUMO's minGap): a car at standstill this close to a standing leader waits
 STANDSTILL_LEADER_SPEED = 0.5  # m/s: a leader slower than this stands (or creeps)
@@ -189,7 +188,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
             v_target, rate = vx, False
     peak = lane_change_peak_curvature(memory.lane_change, memory.s) if memory.lane_change is not None else 0.0
     if peak > 0.0:  # no faster than the change's profile allows (begun in a queue: 8 m long, ~2.8 m/s), landing on it
-        v_lc = LC_SPEED_MARGIN * math.sqrt(cfg.lane_change_lateral_accel / peak)
+        v_lc = lane_change_speed(peak, v_curve, cfg.lane_change_lateral_accel, cfg.curve_lateral_accel)
         allowed_speed = min(allowed_speed, v_lc)
         if v_target > v_lc:  # (above it: eased off, as at full lock)
             v_target, rate = max(v_lc, min(v_target, vx - LOCK_EASE * dt)), False
