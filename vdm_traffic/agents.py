@@ -20,9 +20,7 @@ from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
 from vdm_traffic.driver.planner import plan, plan_settings
-from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.vehicle.gearbox import gear_for_speed
-from vdm_traffic.recording import motion_values
 from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
 from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
 from vdm_traffic.sumo.convert import cog_from_front, front_from_cog
@@ -41,6 +39,11 @@ _CONTEXT_ORDER = ("z", "edge", "lane", "lane_pos", "lateral_offset", "v_desired"
                   "slope", "grade", "in_junction", "lane_change", "curve_limited", "path_curvature", "v_curve")
 if SumoContext._fields != _CONTEXT_ORDER:  # _row builds the context positionally
     raise ImportError("agents._row: schema.CONTEXT changed its columns; update _CONTEXT_ORDER and _row")
+if (TrajectoryRow._fields != ("t", "ego", *MotionValues._fields, *_CONTEXT_ORDER)
+        or EgoReading._fields[:16] != ("x_front", "y_front", "z", "yaw", "speed", "acceleration", "lane", "lane_index",
+                                       "edge", "lane_pos", "lateral_offset", "slope", "v_desired", "leader", "gap",
+                                       "leader_speed")):  # DynamicEgo.row builds the row positionally
+    raise ImportError("agents.DynamicEgo.row: the row's or the reading's fields changed; update it")
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,8 @@ class DynamicEgo(_Agent):
         super().__init__(vid, vehicle, road, dt)
         self.cfg = driver
         # read by every row and push: plain floats (a pydantic field read costs ~440 instructions, a NamedTuple's ~220)
-        self._per_step = (driver.preview_time, self.mp.cog_to_front, self.mp.lr, self.mp.max_steer)
+        d = self.mp.cog_to_front  # (d^2 + 2 lr d: cog_curvature's factor of kappa^2, the same number)
+        self._per_step = (driver.preview_time, d, d * d + 2.0 * self.mp.lr * d, self.mp.max_steer)
         self.k_us = understeer_gradient(self.mp)
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
@@ -163,25 +167,7 @@ class DynamicEgo(_Agent):
         self._step_start: tuple | None = None  # (state, forces, controls, memory) before the last act
 
     def start(self, sumo: Sumo, t: float) -> None:
-        self.status = EgoStatus("active", None, t, None)
-        self.route = sumo.route(self.id)
-        r = sumo.read(self.id)
-        x, y = cog_from_front(r.x_front, r.y_front, r.yaw, self.mp.cog_to_front)
-        self.state = VehicleState(x, y, r.yaw, r.speed, 0.0, 0.0, gear_for_speed(r.speed, self.mp))
-        self.grade = self.road_conditions.clamp(r.slope)
-        self.handover = sumo.take_control(self.id, self.vehicle.length, self.vehicle.width)
-        accel, self.cf_decel, sigma = sumo.accel_limits(self.id)
-        # Krauss dawdling lowers each step's wish by up to sigma accel dt: a wish that far below the
-        # bound is still SUMO accelerating (a rate, not a target: read as a target it halves every
-        # acceleration, the ego answering one step late)
-        sigma = min(max(sigma, 0.0), 0.9)
-        self.cf_accel, self.cf_accel_mean = accel * (1.0 - sigma), accel * (1.0 - 0.5 * sigma)
-        self.speed_factor, self.max_speed = sumo.speed_limits(self.id)
-        self._allowed: dict[str, float] = {}  # m/s per lane: the speed SUMO lets the ego drive there (static)
-        self.forces = derivatives(self.state, self.controls, self.mp, self.road_conditions.road(self.grade, r.edge))[1]
-        self.delay_line = delay_line_for(self.cfg)
-        sumo.publish_speed(self.id, r.speed, 0.0)
-        self.speed_in_last_step = self.published_speed = r.speed
+        _take_over(self, sumo, t)  # (module level: the class stays within the layout bound)
 
     def after_step(self, sumo: Sumo) -> None:
         """Publish the true speed and acceleration of the step just run: followers react to it."""
@@ -190,13 +176,19 @@ class DynamicEgo(_Agent):
         self.speed_in_last_step, self.published_speed = self.published_speed, vx
 
     def before_step(self, sumo: Sumo, t: float) -> str | None:
-        gone = self._read(sumo, t, motion=False)
-        if gone:
-            return gone
-        r = self.reading
-        if _arrives(self, sumo, r):
+        try:  # _read(sumo, t, motion=False) inline (once per ego and step)
+            r = self.reading = sumo.read(self.id, 250.0, False)
+        except SumoError:
+            self.reading = None
+            if sumo.exists(self.id):
+                raise
+            return "removed"  # by SUMO or another client, with no event we know of
+        conditions = self.road_conditions
+        grade = self.grade = conditions.filtered(self.grade, r.slope)
+        if r.route_index >= len(self.route) - 1 and _arrives(self, sumo, r):  # (_arrives' first test first)
             return "arrived"
-        self.road = self.road_conditions.road(self.grade, r.edge)
+        edge = r.edge  # conditions.road(grade, edge) inline
+        self.road = _new_tuple(Road, (grade, conditions.bank.get(edge, 0.0), conditions.friction.get(edge, 0.0)))
         cmd = self.command
         # a commanded change is binding like a route's need (the driver's discretionary hygiene,
         # e.g. no return to the lane just left within 30 s, is the commander's business then)
@@ -226,14 +218,27 @@ class DynamicEgo(_Agent):
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
-        st, path, memory = self.state, self.path, self.memory
-        preview_time, d, lr, max_steer = self._per_step
+        """`_row(sumo, t, motion_values(...), ...)` in one positional build (the fields' orders are checked
+        at import, here and in recording.motion_values): once per ego and step."""
+        path, memory = self.path, self.memory
+        preview_time, d, body, max_steer = self._per_step
+        x, y, yaw, vx, vy, yaw_rate, gear = self.state
+        f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr, rpm, ax, ay = self.forces
+        throttle, brake, steer = self.controls
         kappa = math.nan
         if path is not None:  # what the speed was planned for: the body and the steering's preview
             s = memory.s
-            kappa = cog_curvature(path.peak_curvature(s - d, s, s + st.vx * preview_time), d, lr)
-        return self._row(sumo, t, motion_values(st, self.forces, self.controls, max_steer),
-                         memory.lane_change is not None, self.curve_limited, kappa, self.v_curve)
+            kappa = path.peak_curvature(s - d, s, s + vx * preview_time)
+            # cog_curvature(kappa, d, lr) for a float: max(1 - k2, 0.25) inline (the same pick)
+            room = 1.0 - kappa * kappa * body
+            kappa = kappa * (0.25 if 0.25 > room else room) ** -0.5
+        _, _, z, _, _, _, lane, _, edge, lane_pos, lateral, slope, v_desired, leader, gap, leader_speed, *_ = \
+            self.reading
+        return _new_tuple(TrajectoryRow, (t, self.id, x, y, yaw, vx, vy, yaw_rate, ax, ay, throttle, brake, steer,
+                                          steer * max_steer, gear + 1, rpm, f_drive, f_brake, f_aero, f_roll, f_grade,
+                                          f_yf, f_yr, z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
+                                          leader_speed, slope, self.grade, sumo.in_junction(lane),
+                                          memory.lane_change is not None, self.curve_limited, kappa, self.v_curve))
 
     def decide(self, t: float, j: int) -> None:
         """The controls for control period j of the step starting at t (the driver's, or set_controls')."""
@@ -286,6 +291,29 @@ class DynamicEgo(_Agent):
         if self._step_start is None:
             return self.snapshot()
         return EgoSnapshot(*self._step_start[:3])
+
+
+def _take_over(ego: DynamicEgo, sumo: Sumo, t: float) -> None:
+    """`DynamicEgo.start`: the model state from SUMO's, SUMO's car-following limits, the handover."""
+    ego.status = EgoStatus("active", None, t, None)
+    ego.route = sumo.route(ego.id)
+    r = sumo.read(ego.id)
+    x, y = cog_from_front(r.x_front, r.y_front, r.yaw, ego.mp.cog_to_front)
+    ego.state = VehicleState(x, y, r.yaw, r.speed, 0.0, 0.0, gear_for_speed(r.speed, ego.mp))
+    ego.grade = ego.road_conditions.clamp(r.slope)
+    ego.handover = sumo.take_control(ego.id, ego.vehicle.length, ego.vehicle.width)
+    accel, ego.cf_decel, sigma = sumo.accel_limits(ego.id)
+    # Krauss dawdling lowers each step's wish by up to sigma accel dt: a wish that far below the
+    # bound is still SUMO accelerating (a rate, not a target: read as a target it halves every
+    # acceleration, the ego answering one step late)
+    sigma = min(max(sigma, 0.0), 0.9)
+    ego.cf_accel, ego.cf_accel_mean = accel * (1.0 - sigma), accel * (1.0 - 0.5 * sigma)
+    ego.speed_factor, ego.max_speed = sumo.speed_limits(ego.id)
+    ego._allowed: dict[str, float] = {}  # m/s per lane: the speed SUMO lets the ego drive there (static)
+    ego.forces = derivatives(ego.state, ego.controls, ego.mp, ego.road_conditions.road(ego.grade, r.edge))[1]
+    ego.delay_line = delay_line_for(ego.cfg)
+    sumo.publish_speed(ego.id, r.speed, 0.0)
+    ego.speed_in_last_step = ego.published_speed = r.speed
 
 
 def _arrives(ego: DynamicEgo, sumo: Sumo, r: EgoReading) -> bool:

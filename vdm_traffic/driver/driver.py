@@ -19,6 +19,7 @@ from vdm_traffic.driver.longitudinal import (COAST_MIN_SPEED, GainValues, Longit
                                              gain_values, longitudinal_command, shaped_demand)
 from vdm_traffic.driver.path import LanePath, Projection
 from vdm_traffic.driver.reference import DrivePath
+from vdm_traffic.vehicle.inverse import PedalMap, pedal_map
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
@@ -182,13 +183,14 @@ class DriveSettings(NamedTuple):
     longitudinal: GainValues  # the longitudinal gains as floats (longitudinal.gain_values)
     lateral: LateralGains
     lateral_constants: LateralConstants  # of the lateral gains, the vehicle, k_us, tracked at the front bumper
+    pedals: PedalMap  # the vehicle's longitudinal inverse model as floats (inverse.pedal_map)
 
 
 def drive_settings(cfg: DriverConfig, mp: ModelParams, k_us: float) -> DriveSettings:
     return DriveSettings(cfg.preview_time, cfg.steer_rate, mp.cog_to_front, cfg.accel_filter_band,
                          cfg.accel_filter_time, cfg.speed_time_constant, cfg.longitudinal.hold_speed,
                          cfg.throttle_rate, cfg.brake_rate, gain_values(cfg.longitudinal), cfg.lateral,
-                         lateral_constants(cfg.lateral, mp, k_us, mp.cog_to_front))
+                         lateral_constants(cfg.lateral, mp, k_us, mp.cog_to_front), pedal_map(mp))
 
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
@@ -229,7 +231,7 @@ def drive(
     (lon_integral, lat_integral, throttle, brake, steer, hint, s, lc, last_lc_end, wish, wish_since, accel_before,
      v_intent, braking, accel_ff, lc_from, lc_started, curve_limited, bend_coast) = memory  # in DriverMemory's order
     (preview_time, steer_rate, d, band, filter_time, time_constant, hold_speed, throttle_rate, brake_rate, lon_gains,
-     lat_gains, lat_constants) = drive_settings(cfg, mp, k_us) if settings is None else settings
+     lat_gains, lat_constants, pedals) = drive_settings(cfg, mp, k_us) if settings is None else settings
     if hint is not None and isinstance(path, DrivePath):
         hint = path.node_hint(s + vx * dt)  # the node spacing is 1 m: start where the bumper will be
     s, offset, segment = path.project(x + d * math.cos(yaw), y + d * math.sin(yaw), hint)  # front_from_cog inline
@@ -264,7 +266,7 @@ def drive(
     # (the cap's 3.5 and 6.0 m/s^2 became 3.7-3.9 and 6.4)
     v_track = vx if follow_rate and vx > hold_speed else v_target
     throttle_wanted, brake_wanted, lon_integral, lon_accel, braking = longitudinal_command(
-        vx, v_track, accel, gear, lon_integral, dt, mp, road, lon_gains, accel_before, braking, coast)
+        vx, v_track, accel, gear, lon_integral, dt, mp, road, lon_gains, accel_before, braking, coast, pedals)
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(_new_tuple(Controls, (throttle_wanted, brake_wanted, steer_wanted)))
         throttle_wanted, brake_wanted, steer_wanted = delay_line.popleft()

@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from vdm_traffic.vehicle.backend import FloatOps, rate_limit
 from vdm_traffic.vehicle.dynamics import engine_drag_force
-from vdm_traffic.vehicle.inverse import pedals_for_force, required_force
+from vdm_traffic.vehicle.inverse import PedalMap, pedal_forces, pedals_for_force, required_force
 from vdm_traffic.vehicle.state import ModelParams, Road
 
 
@@ -114,6 +114,7 @@ def longitudinal_command(
     accel_before: float = 0.0,
     braking: bool = False,
     no_drive: bool = False,
+    pedals: PedalMap | None = None,
 ) -> LongitudinalCommand:
     """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2];
     the commanded acceleration moves from `accel_before` by at most max_jerk * dt.
@@ -128,7 +129,8 @@ def longitudinal_command(
     lighter than SWITCH_FIRM beyond coasting is left to coasting while the speed is within
     switch_speed_error of v_target (a driver moves the foot for a speed that is off, not for every
     wobble of the demand). no_drive: a drive force is not applied (coasting instead), a braking
-    demand is."""
+    demand is. pedals: `inverse.pedal_map(mp)` of a caller that drives the same car every period (the
+    same numbers through one float-only call, `inverse.pedal_forces`)."""
     kp, ki, integral_limit, hold_speed, hold_brake, max_jerk, hard_brake, coast_band, pedal_band, switch_error = (
         gains if type(gains) is GainValues else gain_values(gains))
     if v_target <= hold_speed and v <= hold_speed:
@@ -139,10 +141,15 @@ def longitudinal_command(
     if max_jerk is not None:
         rate = max_jerk * (3.0 if accel_target < -hard_brake else 1.0)
         accel = rate_limit(accel_before, accel, rate * dt)
-    force = required_force(v, accel, mp, road)
-    drag = engine_drag_force(v, gear, mp, FloatOps)  # N: what the closed throttle gives (0 without engine drag)
+    if pedals is None:
+        force = required_force(v, accel, mp, road)
+        drag = engine_drag_force(v, gear, mp, FloatOps)  # N: what the closed throttle gives (0 without engine drag)
+        full = None
+        mass = mp.mass
+    else:  # the same three forces, floats only
+        force, drag, full = pedal_forces(v, accel, gear, road.grade, pedals)
+        mass = pedals.mass
     coasting = False
-    mass = mp.mass
     # wider at low speed (creeping up a queue: SUMO's wish steps by a few tenths; a driver rolls on the brake)
     slow = 1.0 - v / COAST_MIN_SPEED if v < COAST_MIN_SPEED and pedal_band > 0.0 else 0.0  # (none for manoeuvres)
     band = mass * (pedal_band + LOW_SPEED_PEDAL_BAND * slow)
@@ -152,7 +159,15 @@ def longitudinal_command(
         coasting = -drag <= force < band  # released the brake; the throttle only for a real drive demand
     elif force < -drag:
         coasting = v > COAST_MIN_SPEED and force > -drag - mass * coast_band
-    throttle, brake = (0.0, 0.0) if coasting else pedals_for_force(force, v, gear, mp, drag)
+    if coasting:
+        throttle = brake = 0.0
+    elif full is None:
+        throttle, brake = pedals_for_force(force, v, gear, mp, drag)
+    elif force >= -drag:  # pedals_for_force with F_max known
+        span = full + drag
+        throttle, brake = ((force + drag) / span if span > 0.0 else 1.0), 0.0
+    else:
+        throttle, brake = 0.0, (-force - drag) / pedals.brake_force
     # the other pedal for a light demand only once the speed is off the target by more than switch_error
     if brake > 0.0 and not braking:
         if force > -drag - mass * SWITCH_FIRM and v - v_target < switch_error:

@@ -36,8 +36,27 @@ class Projection(NamedTuple):
     segment: int  # index of the nearest segment (a hint for the next projection)
 
 
+class _LazyGrid:
+    """`LanePath._heading` / `_curvature`: both 1 m grids computed on the first read of either, then plain
+    instance attributes (which a non-data descriptor leaves to the instance: a `DrivePath` sets its own).
+    Not `__getattr__`: a class with one has none of its attribute reads specialised by CPython 3.11
+    (~4x slower each, ~40 of them per ego-step on the planner's, driver's and row's paths)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, path: "LanePath | None", owner: type | None = None) -> list[float]:
+        if path is None:
+            return self  # type: ignore[return-value]
+        path._heading, path._curvature = _grids(path.s, path.xs, path.ys, path.length, path.chord)
+        return path.__dict__[self.name]
+
+
 class LanePath:
     """Polyline through `lanes` (in driving order); points in the network frame (m)."""
+
+    _heading = _LazyGrid()  # rad per 1 m of arc length (computed on first use)
+    _curvature = _LazyGrid()  # 1/m per 1 m of arc length
 
     def __init__(self, lanes: Sequence[str], points: Sequence[tuple[float, float]], lane_starts: Sequence[float],
                  chord: float = 2.0) -> None:
@@ -58,15 +77,8 @@ class LanePath:
         self.length = self.s[-1]
         self.chord = chord
         self._caps: dict[tuple[float, float], list[float]] = {}
-        # _heading and _curvature (1 m grids) are computed on first use (__getattr__): a centreline
+        # _heading and _curvature (1 m grids) are computed on first use (_LazyGrid): a centreline
         # path the planner only smooths (reference.drive_path) never needs them
-
-    def __getattr__(self, name: str) -> list[float]:
-        """The heading and curvature grids, computed when first asked for (then plain attributes)."""
-        if name not in ("_heading", "_curvature"):
-            raise AttributeError(name)
-        self._heading, self._curvature = _grids(self.s, self.xs, self.ys, self.length, self.chord)
-        return self.__dict__[name]
 
     def point(self, s: float) -> tuple[float, float]:
         """Point at arc length s (clamped to the path; extrapolated linearly past the ends)."""

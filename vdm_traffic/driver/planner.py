@@ -19,7 +19,7 @@ from vdm_traffic.driver.lane_choice import discretionary_ok, keeps_route, lane_c
 from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED
 from vdm_traffic.driver.path import LanePath, build_path, plan_lanes, shape_length
 from vdm_traffic.driver.reference import DrivePath, drive_path
-from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, next_target_speed, wish_bound
+from vdm_traffic.driver.sumo_wish import follow_target, intention, land_on, sumo_target
 from vdm_traffic.driver.speed_profile import (accelerating_profile, body_window_min, braking_profile,
                                               curve_speed, drivable_curvature, full_lock_curvature,
                                               turn_speed)
@@ -89,11 +89,13 @@ class PlanSettings(NamedTuple):
     lane_change_confirm: float  # s
     lane_change_min_speed: float  # m/s
     bend_coast_loss: float  # s
+    intent: tuple[float, float]  # (intent_decay m/s^2, intent_band m/s): sumo_wish.intention's
 
 
 def plan_settings(cfg: DriverConfig, mp: ModelParams) -> PlanSettings:
     return PlanSettings(cfg.curve_decel, cfg.longitudinal.max_jerk, cfg.accel_filter_time, cfg.longitudinal.hold_speed,
-                        mp.cog_to_front, cfg.lane_change_confirm, cfg.lane_change_min_speed, cfg.bend_coast_loss)
+                        mp.cog_to_front, cfg.lane_change_confirm, cfg.lane_change_min_speed, cfg.bend_coast_loss,
+                        (cfg.intent_decay, cfg.intent_band))
 
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
@@ -120,19 +122,19 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     the leader's id and speed [m/s] at the last step (a braking leader is not sped up to). `road`: the
     grade the car is on (for its coasting deceleration into a bend, `bend_coast`)."""
     settings = plan_settings(cfg, mp) if settings is None else settings
-    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss = settings
+    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss, intent_of = settings
     decel = min(curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt, settings)
     vx, v_wanted = state.vx, reading.v_desired  # (read once: a NamedTuple field read costs ~220 instructions)
     v = vx if vx > 0.0 else 0.0
-    v_sumo = next_target_speed(v_wanted, speed_in_last_step, vx, cf_accel, cf_decel, dt, cf_accel_mean)
-    at_bound = wish_bound(v_wanted, speed_in_last_step, cf_accel, cf_decel, dt) != 0  # a rate, not a target
+    # next_target_speed, and whether the wish is at a bound (wish_bound != 0: a rate, not a target)
+    v_sumo, at_bound = sumo_target(v_wanted, speed_in_last_step, vx, cf_accel, cf_decel, dt, cf_accel_mean)
     v_follow = follow_target(v_wanted, speed_in_last_step, vx, follow[0], follow[1], cf_accel, cf_decel, dt,
                              cf_accel_mean)
     if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now
         v_sumo, at_bound = v_follow
-    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound, reading.gap)
+    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound, reading.gap, intent_of)
     # memory.s is the last control period's projection (one step old) unless the path is new
     s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
     smoothed = isinstance(path, DrivePath)

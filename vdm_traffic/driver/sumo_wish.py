@@ -51,6 +51,19 @@ def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float
     return v_wanted
 
 
+def sumo_target(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float,
+                mean_accel: float | None = None) -> tuple[float, bool]:
+    """(next_target_speed(...), wish_bound(...) != 0): the speed to reach one step from now and whether
+    SUMO's wish sits at a bound (a rate, not a target), in one call with one bound test (the planner's,
+    every step; the same comparisons and numbers)."""
+    if v_wanted >= v_then + accel * dt - BOUND_BAND:
+        return v_now + (v_wanted - v_then if mean_accel is None else mean_accel * dt), True
+    if v_wanted <= v_then - decel * dt + BOUND_BAND:
+        v = v_now + (v_wanted - v_then)
+        return (v if v > 0.0 else 0.0), True
+    return v_wanted, False
+
+
 def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: float, follow_now: float,
                   accel: float, decel: float, dt: float,
                   mean_accel: float | None = None) -> tuple[float, bool] | None:
@@ -73,15 +86,17 @@ def follow_target(v_wanted: float, v_then: float, v_now: float, follow_then: flo
         return None
     dawdle = 2.0 * (mean_accel - accel) * dt if mean_accel is not None else 0.0
     tol = BOUND_BAND
-    floor = max(v_then - decel * dt, 0.0)  # SUMO never asks for a negative speed
+    floor = v_then - decel * dt  # SUMO never asks for a negative speed: max(., 0.0) inline
+    floor = 0.0 if 0.0 > floor else floor
     if not (follow_then - dawdle - tol <= v_wanted <= follow_then + tol or
             (follow_then < floor and v_wanted <= floor + tol)):
         return None
-    bound = wish_bound(follow_now, v_now, accel, decel, dt)
-    if bound > 0:  # (never beyond the safe speed asked now: the rate over it rang, 2.3 / 1.3 m/s^2 by turns)
+    # wish_bound(follow_now, v_now, accel, decel, dt) inline
+    if follow_now >= v_now + accel * dt - BOUND_BAND:
+        # (never beyond the safe speed asked now: the rate over it rang, 2.3 / 1.3 m/s^2 by turns)
         v_rate = v_now + (mean_accel if mean_accel is not None else accel) * dt
         return (v_rate if v_rate < follow_now else follow_now), True
-    if bound < 0:
+    if follow_now <= v_now - decel * dt + BOUND_BAND:
         return (follow_now if follow_now > 0.0 else 0.0), True
     return follow_now, False
 
@@ -106,7 +121,7 @@ def land_on(v_target: float, v_top: float, v: float, accel: float, lag: float, j
 
 
 def intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float,
-               at_bound: bool = False, gap: float = math.nan) -> float:
+              at_bound: bool = False, gap: float = math.nan, decay_band: tuple[float, float] | None = None) -> float:
     """SUMO's intention without its noise. Krauss' dawdling only ever lowers the wish, by a
     random amount up to sigma accel dt in each step: the intention holds the recent top of the
     wish (it rises with SUMO's wish at once and sinks at no more than intent_decay) but stays
@@ -117,11 +132,14 @@ def intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float,
     a queue, where the wish's steps are the leader's). Without a leader close the jitter is filtered
     down to FILTER_STOP_SPEED: in a junction turn at 3 m/s SUMO's wish alternates 3.12 / 3.19 m/s,
     and taken as it is, a one-step demand of 1 m/s^2 each time, it had the car braking and
-    accelerating by turns (Monaco's hairpin, 4 pedal switches in 4 s)."""
+    accelerating by turns (Monaco's hairpin, 4 pedal switches in 4 s). `decay_band`: (cfg.intent_decay,
+    cfg.intent_band) read once by a caller that plans every step (`planner.PlanSettings`)."""
     f = memory.v_intent
     slow = v_sumo < FILTER_MIN_SPEED and (v_sumo < FILTER_STOP_SPEED or gap < FILTER_GAP)
     if not math.isfinite(f) or slow or at_bound:
-        f = v_sumo
-    else:
-        f = min(max(v_sumo, f - cfg.intent_decay * dt), v_sumo + cfg.intent_band)
-    return f  # (the planner keeps it in memory.v_intent)
+        return v_sumo
+    decay, band = (cfg.intent_decay, cfg.intent_band) if decay_band is None else decay_band
+    f = f - decay * dt  # min(max(v_sumo, f - decay dt), v_sumo + band) inline (the same picks, NaN and ties alike)
+    f = f if f > v_sumo else v_sumo
+    top = v_sumo + band
+    return top if top < f else f  # (the planner keeps it in memory.v_intent)

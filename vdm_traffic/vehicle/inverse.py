@@ -23,6 +23,7 @@ reach (`model.ControlsSpec.clip` makes it applicable).
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from typing import NamedTuple
 
 from vdm_traffic.vehicle.backend import FloatOps
@@ -69,6 +70,55 @@ def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams, drag: f
         span = max_drive_force(v, gear, mp, FloatOps) + drag
         return ((force + drag) / span if span > 0.0 else 1.0), 0.0
     return 0.0, (-force - drag) / mp.brake_force
+
+
+class PedalMap(NamedTuple):
+    """One vehicle's longitudinal inverse model as plain floats and per-gear tuples (`pedal_map`), for a
+    caller that maps a force to pedals every control period (`pedal_forces`, the driver): the operands of
+    `required_force`, `engine_drag_force` and `max_drive_force` with their parameter-only products done
+    once, in the order those functions compute them (so the same numbers, bit for bit)."""
+
+    mass: float  # kg
+    aero: float  # 0.5 rho A C_d, N s^2/m^2
+    rolling_weight: float  # f_r m g, N (road_load's first product)
+    weight: float  # m g, N
+    ratios: tuple[float, ...]  # total ratio per gear
+    drag_gain: tuple[float, ...]  # per gear: drag ratio / (eta r_w), 1/m (engine_drag_force's factor)
+    drive_gain: tuple[float, ...]  # per gear: eta G / r_w, 1/m (max_drive_force's factor)
+    wheel_radius: float  # m
+    drag_omega: tuple[float, ...]  # the closed-throttle drag table (ModelParams)
+    drag_table: tuple[float, ...]
+    drag_slope: tuple[float, ...]
+    torque_omega: tuple[float, ...]  # the full-load torque table (ModelParams)
+    torque_table: tuple[float, ...]
+    torque_slope: tuple[float, ...]
+    brake_force: float  # N at full brake
+
+
+def pedal_map(mp: ModelParams) -> PedalMap:
+    """The `PedalMap` of one vehicle (float parameters)."""
+    weight = mp.mass * GRAVITY
+    eta_rw = mp.efficiency * mp.wheel_radius
+    return PedalMap(mp.mass, mp.aero, mp.rolling * weight, weight, tuple(mp.ratios),
+                    tuple(d / eta_rw for d in mp.drag_ratios),
+                    tuple(mp.efficiency * g / mp.wheel_radius for g in mp.ratios), mp.wheel_radius,
+                    tuple(mp.drag_omega), tuple(mp.drag_table), tuple(mp.drag_slope), tuple(mp.torque_omega),
+                    tuple(mp.torque_table), tuple(mp.torque_slope), mp.brake_force)
+
+
+def pedal_forces(v: float, accel: float, gear: int, grade: float, pm: PedalMap) -> tuple[float, float, float]:
+    """(F, F_drag, F_max) [N] at speed v [m/s] in `gear` on `grade` [rad]: `required_force(v, accel)`,
+    `engine_drag_force(v, gear)` and `max_drive_force(v, gear)` (FloatOps) in one call, the same operations
+    in the same order (the table look-ups of FloatOps.interp inline)."""
+    (mass, aero, rolling_weight, weight, ratios, drag_gain, drive_gain, rw, d_w, d_t, d_s, t_w, t_t, t_s,
+     _) = pm
+    force = mass * accel + aero * v * v + rolling_weight * math.cos(grade) + weight * math.sin(grade)
+    ratio = ratios[gear]
+    omega = ratio * v / rw
+    i = bisect_right(d_w, omega) - 1
+    drag = drag_gain[gear] * (d_t[i] + d_s[i] * (omega - d_w[i]))
+    i = bisect_right(t_w, omega) - 1
+    return force, drag, drive_gain[gear] * (t_t[i] + t_s[i] * (omega - t_w[i]))
 
 
 def understeer_gradient(mp: ModelParams) -> float:

@@ -1,0 +1,118 @@
+"""The per-step shortcuts against what they stand for, bit for bit:
+- the float-only longitudinal inverse model (`inverse.pedal_map` / `pedal_forces`, the driver's per-period
+  path) against the generic functions, for every preset, gear, a speed sweep through the tables' segments,
+  accelerations both ways and grades; longitudinal_command with and without it, command for command;
+- `sumo_wish.sumo_target` against next_target_speed and wish_bound, `intention` with its settings read once;
+- a centreline path's heading and curvature grids computed on first use, and no `__getattr__` on the path
+  classes (it would leave every attribute read of theirs unspecialised in CPython 3.11)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory
+from vdm_traffic.driver.path import LanePath, _grids
+from vdm_traffic.driver.reference import DrivePath
+from vdm_traffic.driver.sumo_wish import intention, next_target_speed, sumo_target, wish_bound
+from vdm_traffic.driver.longitudinal import LongitudinalGains, gain_values, longitudinal_command
+from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.dynamics import engine_drag_force, max_drive_force
+from vdm_traffic.vehicle.inverse import pedal_forces, pedal_map, pedals_for_force, required_force
+from vdm_traffic.vehicle.params import load_preset, preset_names
+from vdm_traffic.vehicle.state import Road, compile_params
+
+SPEEDS = [0.0, 0.05, 0.3, 1.0, 2.5, 4.99, 5.0, 7.3, 11.1, 13.9, 16.7, 22.2, 27.8, 33.3, 41.0, 55.0, 70.0]
+ACCELS = [-8.0, -3.1, -0.4, -0.02, 0.0, 0.01, 0.35, 1.7, 4.2]
+GRADES = [-0.12, -0.031, 0.0, 0.017, 0.09]
+
+
+@pytest.mark.parametrize("name", preset_names())
+def test_pedal_forces_equal_the_generic_functions(name):
+    mp = compile_params(load_preset(name))
+    pm = pedal_map(mp)
+    for gear, v, a, grade in itertools.product(range(len(mp.ratios)), SPEEDS, ACCELS, GRADES):
+        road = Road(grade, 0.0, 0.0)
+        force, drag, full = pedal_forces(v, a, gear, grade, pm)
+        assert force == required_force(v, a, mp, road)  # exact: the same operations in the same order
+        assert drag == engine_drag_force(v, gear, mp, FloatOps)
+        assert full == max_drive_force(v, gear, mp, FloatOps)
+        assert pedals_for_force(force, v, gear, mp, drag) == pedals_for_force(force, v, gear, mp)
+
+
+@pytest.mark.parametrize("name", ["midsize-sedan", "city-car", "electric-sedan"])
+def test_longitudinal_command_same_with_the_pedal_map(name):
+    mp = compile_params(load_preset(name))
+    pm = pedal_map(mp)
+    gains = gain_values(LongitudinalGains(max_jerk=10.0, coast_band=0.3, pedal_band=0.2, switch_speed_error=0.3))
+    for gear, v, a, grade, dv, braking, no_drive in itertools.product(
+            range(len(mp.ratios)), SPEEDS[::2], ACCELS[::2], GRADES[::2], (-1.3, 0.0, 0.4), (False, True),
+            (False, True)):
+        args = (v, v + dv, a, gear, 0.7, 0.1, mp, Road(grade, 0.0, 0.0), gains, 0.2, braking, no_drive)
+        assert longitudinal_command(*args, pedals=pm) == longitudinal_command(*args)
+
+
+WISHES = [0.0, 0.5, 4.9, 5.0, 9.55, 9.7, 9.95, 10.0, 10.04, 10.26, 10.3, 13.9, math.nan]
+
+
+def test_sumo_target_is_next_target_speed_and_the_bound():
+    acc, dec, dt = 2.6, 4.5, 0.1
+    for wish, then, now, mean in itertools.product(WISHES, [0.0, 0.3, 10.0, 13.8], [0.0, 0.1, 9.8, 10.2],
+                                                   [None, 2.2]):
+        v, at_bound = sumo_target(wish, then, now, acc, dec, dt, mean)
+        expected = next_target_speed(wish, then, now, acc, dec, dt, mean)
+        assert v == expected or (math.isnan(v) and math.isnan(expected))
+        assert at_bound == (wish_bound(wish, then, acc, dec, dt) != 0)
+
+
+def test_intention_with_its_settings_read_once():
+    cfg = DriverConfig()
+    for v_sumo, held, at_bound, gap in itertools.product(WISHES[:-1], [math.nan, 0.0, 4.0, 9.9, 10.1, 10.3, 14.0],
+                                                        (False, True), (math.nan, 5.0, 30.0)):
+        memory = DriverMemory(v_intent=held)
+        fast = intention(v_sumo, memory, cfg, 0.1, at_bound, gap, (cfg.intent_decay, cfg.intent_band))
+        assert fast == intention(v_sumo, memory, cfg, 0.1, at_bound, gap)
+        f = min(max(v_sumo, held - cfg.intent_decay * 0.1), v_sumo + cfg.intent_band)  # the rule, written out
+        slow = v_sumo < 5.0 and (v_sumo < 1.0 or gap < 20.0)
+        assert fast == (v_sumo if math.isnan(held) or slow or at_bound else f)
+
+
+def test_centreline_grids_on_first_use_and_no_getattr_hook():
+    pts = [(float(x), 0.002 * x * x) for x in range(0, 200, 7)]
+    path = LanePath(["l_0"], pts, [0.0])
+    assert "_heading" not in path.__dict__  # not computed by the constructor
+    curvature = path.curvature(50.0)
+    assert "_heading" in path.__dict__ and "_curvature" in path.__dict__  # then plain attributes
+    heading, kappa = _grids(path.s, path.xs, path.ys, path.length, path.chord)
+    assert path._heading == heading and path._curvature == kappa and curvature == path._grid(kappa, 50.0)
+    for cls in (LanePath, DrivePath):
+        assert all("__getattr__" not in vars(c) for c in cls.__mro__ if c is not object)
+
+
+def _follow_target_reference(v_wanted, v_then, v_now, follow_then, follow_now, accel, decel, dt, mean_accel):
+    """follow_target's rule with wish_bound and builtin max (as sumo_wish wrote it before its tests inline)."""
+    if not (math.isfinite(follow_then) and math.isfinite(follow_now)):
+        return None
+    dawdle = 2.0 * (mean_accel - accel) * dt if mean_accel is not None else 0.0
+    floor = max(v_then - decel * dt, 0.0)
+    if not (follow_then - dawdle - 1e-3 <= v_wanted <= follow_then + 1e-3 or
+            (follow_then < floor and v_wanted <= floor + 1e-3)):
+        return None
+    bound = wish_bound(follow_now, v_now, accel, decel, dt)
+    if bound > 0:
+        return min(v_now + (mean_accel if mean_accel is not None else accel) * dt, follow_now), True
+    if bound < 0:
+        return max(follow_now, 0.0), True
+    return follow_now, False
+
+
+def test_follow_target_against_its_rule():
+    from vdm_traffic.driver.sumo_wish import follow_target
+
+    for wish, then, now, f_then, f_now, mean in itertools.product(
+            [0.0, 9.6, 9.8, 10.0, 10.26], [0.0, 0.2, 10.0], [0.0, 9.9, 10.1], [math.nan, -0.1, 0.0, 9.8, 10.26],
+            [math.nan, -0.2, 0.0, 9.5, 9.99, 10.2, 10.5], [None, 2.2]):
+        got = follow_target(wish, then, now, f_then, f_now, 2.6, 4.5, 0.1, mean)
+        assert got == _follow_target_reference(wish, then, now, f_then, f_now, 2.6, 4.5, 0.1, mean)
