@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from vdm_traffic.vehicle.backend import FloatOps, rate_limit
+from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.dynamics import engine_drag_force
 from vdm_traffic.vehicle.inverse import PedalMap, pedal_forces, pedals_for_force, required_force
 from vdm_traffic.vehicle.state import ModelParams, Road
@@ -139,8 +139,9 @@ def longitudinal_command(
     ki_term = ki * integral
     accel = accel_target + kp * error + ki_term
     if max_jerk is not None:
-        rate = max_jerk * (3.0 if accel_target < -hard_brake else 1.0)
-        accel = rate_limit(accel_before, accel, rate * dt)
+        step = max_jerk * (3.0 if accel_target < -hard_brake else 1.0) * dt
+        change = accel - accel_before  # rate_limit(accel_before, accel, step) inline
+        accel = accel_before + (-step if change < -step else step if change > step else change)
     if pedals is None:
         force = required_force(v, accel, mp, road)
         drag = engine_drag_force(v, gear, mp, FloatOps)  # N: what the closed throttle gives (0 without engine drag)

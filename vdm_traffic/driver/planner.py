@@ -221,7 +221,8 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
                  memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams,
                  t: float, decel: float, width: float, dt: float, settings: PlanSettings
                  ) -> tuple[LanePath, DriverMemory, bool]:
-    v = state.vx if state.vx > 0.0 else 0.0
+    v = state.vx
+    v = v if v > 0.0 else 0.0
     need = lookahead(v, decel)
     ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
     lc = memory.lane_change
@@ -235,15 +236,17 @@ def _update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoRead
         path, memory = _change_to(net, ego_id, route, r, r.lane, None, path, memory, _front(state, mp), cfg, mp,
                                   decel, width, v, ahead)
         return path, memory._replace(last_lane_change_end=t), True
-    on_normal_lane = bool(r.lane) and not r.lane.startswith(":")
+    lane = r.lane
+    on_normal_lane = bool(lane) and not lane.startswith(":")
     wish = r.lane_change_wish
     if wish != memory.wish:
         memory = memory._replace(wish=wish, wish_since=t)
     fresh = False
     if memory.lane_change is None:
         target = r.lane_index + wish
-        confirmed = r.wish_urgent or t - memory.wish_since >= settings.lane_change_confirm
-        moving = r.wish_strategic or state.vx >= settings.lane_change_min_speed
+        # (read only for a wish: without one the test below fails on `wish` first)
+        confirmed = wish and (r.wish_urgent or t - memory.wish_since >= settings.lane_change_confirm)
+        moving = wish and (r.wish_strategic or state.vx >= settings.lane_change_min_speed)
         if (wish and confirmed and moving and on_normal_lane
                 and t - memory.last_lane_change_end >= cfg.lane_change_cooldown
                 and 0 <= target < net.edge_lane_count(r.edge)):

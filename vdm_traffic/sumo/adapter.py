@@ -83,15 +83,17 @@ _DIRECT = {"vehicle": ("getPosition3D", "getLaneID", "getLeader", "getSpeed", "g
 
 class _Direct:
     """A libsumo domain with the per-step calls of `_DIRECT` bound to the C functions its wrappers call (a
-    Python frame less per call, and no *args/**kwargs packing for some); every other name is the domain's."""
+    Python frame less per call, and no *args/**kwargs packing for some); every other name is the domain's,
+    copied at construction (not through `__getattr__`: with one, CPython 3.11 specialises none of the
+    instance's attribute reads, ~4x slower each, ~15 per ego-step)."""
 
     def __init__(self, domain: Any, name: str) -> None:
         self._domain = domain
+        for attr in dir(domain):
+            if not attr.startswith("__"):
+                setattr(self, attr, getattr(domain, attr))
         for call in _DIRECT[name]:
             setattr(self, call, getattr(libsumo._libsumo, f"{name}_{call}", None) or getattr(domain, call))
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._domain, name)
 
 
 def start_sumo(args: Sequence[str], gui: bool = False, label: str = "vdm") -> "Sumo":
