@@ -116,3 +116,21 @@ def test_follow_target_against_its_rule():
             [math.nan, -0.2, 0.0, 9.5, 9.99, 10.2, 10.5], [None, 2.2]):
         got = follow_target(wish, then, now, f_then, f_now, 2.6, 4.5, 0.1, mean)
         assert got == _follow_target_reference(wish, then, now, f_then, f_now, 2.6, 4.5, 0.1, mean)
+
+
+def test_reference_pbsv_is_solveh_banded():
+    """refine_offsets' direct LAPACK call: scipy's solveh_banded's own result, bit for bit, inputs untouched."""
+    import numpy as np
+    from scipy.linalg import solveh_banded
+
+    from vdm_traffic.driver.reference import _PBSV
+
+    rng = np.random.default_rng(7)
+    for n in (8, 61, 700):
+        ab = rng.normal(size=(4, n)) * 0.2
+        ab[3] = 4.0 + rng.random(n)  # diagonally dominant: positive definite
+        rhs = rng.normal(size=n)
+        before = ab.copy(), rhs.copy()
+        _, d, info = _PBSV(ab, rhs, lower=0, overwrite_ab=0, overwrite_b=0)
+        assert info == 0 and d.tobytes() == solveh_banded(ab, rhs, check_finite=False).tobytes()
+        assert (ab == before[0]).all() and (rhs == before[1]).all()

@@ -35,7 +35,12 @@ import math
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg import solveh_banded
+from scipy.linalg import LinAlgError, get_lapack_funcs
+
+# LAPACK's dpbsv, the routine scipy.linalg.solveh_banded calls for a band of more than two rows (with
+# check_finite=False and no overwrites, as here: the same call, without its validation and batching
+# wrappers, ~0.2 ms per call)
+_PBSV, = get_lapack_funcs(("pbsv",), (np.zeros((4, 1)), np.zeros(1)))
 
 from vdm_traffic.driver.grid_line import GridLine
 from vdm_traffic.driver.path import LanePath, unwrap
@@ -223,7 +228,9 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
     d = target
     for _ in range(passes):
         ab[order] = diag0 + w
-        d = solveh_banded(ab, rhs0 + w * target, check_finite=False)
+        _, d, info = _PBSV(ab, rhs0 + w * target, lower=0, overwrite_ab=0, overwrite_b=0)  # solveh_banded's
+        if info > 0:
+            raise LinAlgError(f"{info}th leading minor not positive definite")
         excess = np.maximum(d - hi, lo - d)
         excess[:max(i_car, 0) + 1] = 0.0
         out = excess > 1e-6
