@@ -194,9 +194,8 @@ class DynamicEgo(_Agent):
         # e.g. no return to the lane just left within 30 s, is the commander's business then)
         seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
                                                 wish_strategic=bool(cmd.lane_change))
-        follow_now = (sumo.follow_speed(self.id, self.state.vx, r.gap, r.leader_speed, r.leader) if r.leader
-                      else math.nan)
-        lane = r.lane
+        lane, leader, gap, leader_speed = r[6], r[13], r[14], r[15]  # (fields by index: checked at import)
+        follow_now = sumo.follow_speed(self.id, self.state.vx, gap, leader_speed, leader) if leader else math.nan
         allowed = self._allowed.get(lane) if lane else math.inf
         if allowed is None:
             allowed = self._allowed[lane] = min(sumo.lane_max_speed(lane) * self.speed_factor, self.max_speed)
@@ -204,7 +203,7 @@ class DynamicEgo(_Agent):
             sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
             self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
             (self.follow_then, follow_now), allowed, self._plan_settings, self.leader_then, self.road)
-        self.follow_then, self.leader_then, self.path, self.memory = follow_now, (r.leader, r.leader_speed), path, memory
+        self.follow_then, self.leader_then, self.path, self.memory = follow_now, (leader, leader_speed), path, memory
         self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
         v_target = v_plan
         if cmd is not None:

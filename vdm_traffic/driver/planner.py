@@ -99,8 +99,11 @@ def plan_settings(cfg: DriverConfig, mp: ModelParams) -> PlanSettings:
 
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
-if DriverMemory._fields[12] != "v_intent" or DriverMemory._fields[17:] != ("curve_limited", "bend_coast"):  # plan() builds it
-    raise ImportError("planner.plan: DriverMemory changed its fields; update plan()")
+if (DriverMemory._fields[12] != "v_intent" or DriverMemory._fields[17:] != ("curve_limited", "bend_coast")
+        or [DriverMemory._fields[i] for i in (4, 6, 7, 14)] != ["steer", "s", "lane_change", "accel_ff"]
+        or len(DriverMemory._fields) != 19 or len(EgoReading._fields) != 21
+        or EgoReading._fields[12:16] != ("v_desired", "leader", "gap", "leader_speed")):  # plan() builds and unpacks them
+    raise ImportError("planner.plan: DriverMemory or EgoReading changed its fields; update plan()")
 
 
 def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReading, state: VehicleState,
@@ -126,7 +129,12 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     decel = min(curve_decel, cf_decel)
     path, memory, fresh = _update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                        vehicle_width, dt, settings)
-    vx, v_wanted = state.vx, reading.v_desired  # (read once: a NamedTuple field read costs ~220 instructions)
+    # the fields read below at once (a NamedTuple field read costs ~220 instructions, an unpacking ~10 per
+    # field); the copy of memory made further down changes only v_intent, curve_limited and bend_coast
+    vx = state.vx
+    _, _, _, _, _, _, _, _, _, _, _, _, v_wanted, leader, gap, leader_speed, _, _, _, _, _ = reading
+    (_, _, _, _, steer_then, _, s_then, lc, _, _, _, _, v_intent_then, _, accel_ff, _, _, limited_then,
+     coasted_then) = memory
     v = vx if vx > 0.0 else 0.0
     # next_target_speed, and whether the wish is at a bound (wish_bound != 0: a rate, not a target)
     v_sumo, at_bound = sumo_target(v_wanted, speed_in_last_step, vx, cf_accel, cf_decel, dt, cf_accel_mean)
@@ -134,9 +142,9 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
                              cf_accel_mean)
     if v_follow is not None:  # the leader bound SUMO's wish: its model, asked for now
         v_sumo, at_bound = v_follow
-    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound, reading.gap, intent_of)
+    v_sumo = intent = intention(v_sumo, memory, cfg, dt, at_bound, gap, intent_of)
     # memory.s is the last control period's projection (one step old) unless the path is new
-    s_end = memory.s + (1.0 if fresh else 2.0) * v * dt
+    s_end = s_then + (1.0 if fresh else 2.0) * v * dt
     smoothed = isinstance(path, DrivePath)
     if smoothed:  # the body from the CoG to the front bumper is in what it allows
         v_end, v_body, v_lead, v_firm = path.profile_speeds(s_end, s_end - cog_to_front, s_end + PROFILE_LEAD * v)
@@ -145,7 +153,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # braking ramp that asks for the ramp's own deceleration (curve_decel), not a step to it
         v_step = v + (v_lead - v) * dt / (dt + PROFILE_LEAD) if v_lead < v else v_lead
         v_curve = min(v_here, v_step)
-        if abs(memory.steer) >= LOCK_STEER:
+        if abs(steer_then) >= LOCK_STEER:
             # at full lock the car may turn tighter than its path (steering back onto a line drawn tighter
             # than it can turn): no faster than the turn it drives allows; a step over it is eased off at
             # LOCK_EASE, not braked away (holding the present speed was not enough: the speed loop's lag
@@ -173,21 +181,21 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # a bend that needs a little less speed: off the throttle early enough to roll into it (no brake, no
     # two pedal switches), where that costs little time
     bend = smoothed and v > COAST_MIN_SPEED and bend_coast_loss > 0.0 and coast_for_bend(
-        s_end, v, path.bends, lambda: coast_decel(v, state.gear, mp, road), decel, bend_coast_loss, memory.bend_coast)
+        s_end, v, path.bends, lambda: coast_decel(v, state.gear, mp, road), decel, bend_coast_loss, coasted_then)
     if bend and v_target > vx:
         curve_limited = True  # slower than SUMO's wish, for a curve ahead
-    if curve_limited != memory.curve_limited or intent != memory.v_intent or bend != memory.bend_coast:
+    if curve_limited != limited_then or intent != v_intent_then or bend != coasted_then:
         # _replace(v_intent=.., curve_limited=.., bend_coast=..) positionally (one copy; the fields' order checked at import)
         memory = _new_tuple(DriverMemory, (*memory[:12], intent, *memory[13:17], curve_limited, bend))
-    coast = bend or (v_follow is not None and reading.leader == leader_then[0]
-                     and reading.leader_speed < leader_then[1] - LEADER_BRAKING * dt)
+    coast = bend or (v_follow is not None and leader == leader_then[0]
+                     and leader_speed < leader_then[1] - LEADER_BRAKING * dt)
     if coast:
         # behind a braking leader that binds SUMO's wish: Krauss alternates its bounds there (brake hard, accelerate
         # a few tenths of a second, brake again: the roundabout's entry); a driver seeing the brake lights keeps off
         # (and one rolling into a bend)
         if v_target > vx:
             v_target, rate = vx, False
-    peak = lane_change_peak_curvature(memory.lane_change, memory.s) if memory.lane_change is not None else 0.0
+    peak = lane_change_peak_curvature(lc, s_then) if lc is not None else 0.0
     if peak > 0.0:  # no faster than the change's profile allows (begun in a queue: 8 m long, ~2.8 m/s), landing on it
         v_lc = LC_SPEED_MARGIN * math.sqrt(cfg.lane_change_lateral_accel / peak)
         allowed_speed = min(allowed_speed, v_lc)
@@ -195,14 +203,13 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
             v_target, rate = max(v_lc, min(v_target, vx - LOCK_EASE * dt)), False
     if max_jerk is not None:
         lag = 0.5 * dt if rate else accel_filter_time  # a rate is not low-passed: only its own steps' half step
-        v_target = land_on(v_target, allowed_speed, vx, memory.accel_ff, lag, max_jerk, dt)
-    if (vx <= hold_speed and reading.gap < STANDSTILL_GAP
-            and reading.leader_speed < STANDSTILL_LEADER_SPEED):
+        v_target = land_on(v_target, allowed_speed, vx, accel_ff, lag, max_jerk, dt)
+    if vx <= hold_speed and gap < STANDSTILL_GAP and leader_speed < STANDSTILL_LEADER_SPEED:
         # at standstill close behind a leader that (nearly) stands: SUMO's safe speed nudges the car a
         # few centimetres each time the leader rolls a little (0.1 m/s for a step: a throttle pulse, then
         # the brake again; Hamburg's queues, 2.6 pedal switches per minute); a driver waits for room
         v_target, rate = 0.0, False
-    if memory.lane_change is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
+    if lc is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
         # so SUMO moves it over at mid-change
