@@ -134,3 +134,16 @@ def test_reference_pbsv_is_solveh_banded():
         _, d, info = _PBSV(ab, rhs, lower=0, overwrite_ab=0, overwrite_b=0)
         assert info == 0 and d.tobytes() == solveh_banded(ab, rhs, check_finite=False).tobytes()
         assert (ab == before[0]).all() and (rhs == before[1]).all()
+
+
+def test_libsumo_domains_without_getattr_hook():
+    """adapter._Direct: the per-step calls bound to libsumo's C functions, every other name the domain's own."""
+    import libsumo
+
+    from vdm_traffic.sumo.adapter import _DIRECT, _Direct
+
+    assert "__getattr__" not in vars(_Direct)
+    v = _Direct(libsumo.vehicle, "vehicle")
+    assert v.getSpeedMode is libsumo.vehicle.getSpeedMode and v.setLength is libsumo.vehicle.setLength
+    assert v.moveToXY is libsumo._libsumo.vehicle_moveToXY
+    assert all(callable(getattr(v, call)) for call in _DIRECT["vehicle"])
