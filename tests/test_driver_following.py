@@ -173,3 +173,41 @@ def test_accelerating_onto_the_limit_on_real_sumo_does_not_ring(tmp_path, sigma)
     assert not np.any((da[1:] > 0.5) & (da[:-1] < -0.3)), np.round(ax, 2)  # measured: none (two before)
     assert c["vx"].max() < 15.0 + 0.1  # measured 15.06 / 15.02
     assert np.all(c["brake"][landing] <= 0.02)
+
+
+@pytest.mark.sumo
+def test_accelerating_into_a_lower_limit_after_a_junction_lands_on_it(tmp_path):
+    """Edge `ab` (22 m/s, 40 m: from 3 m/s SUMO's car reaches 13.89 m/s at its end), then `bc` (13.89 m/s):
+    the ego accelerates at SUMO's bound along `ab` and lands on the lower limit of the lane it reaches
+    within LAND_AHEAD, not on the one it is on (Monaco: 22.8 m/s on a junction lane, 15.2 after it; the
+    car overshot to 15.4 and braked at 3 m/s^2)."""
+    from sumo_nets import _netconvert
+    from vdm_traffic.driver.sumo_wish import LAND_AHEAD, allowed_speed
+    _netconvert(tmp_path, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="40" y="0"/>
+        <node id="c" x="600" y="0"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="1" speed="22.0"/>
+        <edge id="bc" from="b" to="c" numLanes="1" speed="13.89"/>
+        """)
+    toml = _scenario(tmp_path, """\
+        <vType id="ego_type" length="4.70" width="1.85" accel="2.6" decel="4.5" sigma="0" speedDev="0"/>
+        <vehicle id="ego" type="ego_type" depart="0" departSpeed="3"><route edges="ab bc"/></vehicle>
+        """, 40.0)
+    Simulation(toml, tmp_path / "out").run()
+    c = trajectory(tmp_path / "out", "ego")
+    on_bc = np.array([str(x) == "bc_0" for x in c["lane"]])
+    assert on_bc.any() and c["vx"][~on_bc].max() > 13.0  # it was still accelerating when it got there
+    assert c["vx"][on_bc].max() < 13.89 + 0.1
+    assert np.all(c["brake"][c["t"] > 1.0] <= 0.02)
+    assert LAND_AHEAD == 2.0
+    cache: dict[str, float] = {}
+
+    class Net:
+        def lane_max_speed(self, lane):
+            return {"ab_0": 22.0, "bc_0": 13.89}[lane]
+    assert allowed_speed(cache, Net(), "ab_0", 1.1, 30.0) == pytest.approx(24.2)
+    assert allowed_speed(cache, Net(), "ab_0", 1.1, 20.0) == pytest.approx(24.2)  # cached per lane (static)
+    assert allowed_speed({}, Net(), "ab_0", 1.1, 20.0) == 20.0  # at most the vType's maxSpeed
+    assert allowed_speed(cache, Net(), "", 1.1, 30.0) == math.inf  # off the network

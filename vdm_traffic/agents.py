@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
 from vdm_traffic.driver.planner import plan, plan_settings
+from vdm_traffic.driver.sumo_wish import LAND_AHEAD, allowed_speed
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
 from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
@@ -196,9 +197,10 @@ class DynamicEgo(_Agent):
                                                 wish_strategic=bool(cmd.lane_change))
         lane, leader, gap, leader_speed = r[6], r[13], r[14], r[15]  # (fields by index: checked at import)
         follow_now = sumo.follow_speed(self.id, self.state.vx, gap, leader_speed, leader) if leader else math.nan
-        allowed = self._allowed.get(lane) if lane else math.inf
-        if allowed is None:
-            allowed = self._allowed[lane] = min(sumo.lane_max_speed(lane) * self.speed_factor, self.max_speed)
+        allowed = allowed_speed(self._allowed, sumo, lane, self.speed_factor, self.max_speed)
+        if self.path is not None:  # and on the lane it reaches within LAND_AHEAD: a lower limit after a junction
+            ahead = self.path.lane_at(self.memory.s + LAND_AHEAD * self.state.vx)  # (Monaco: 22.8 -> 15.2 m/s)
+            allowed = min(allowed, allowed_speed(self._allowed, sumo, ahead, self.speed_factor, self.max_speed))
         path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast = plan(
             sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
             self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,

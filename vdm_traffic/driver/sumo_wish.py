@@ -143,3 +143,17 @@ def intention(v_sumo: float, memory: DriverMemory, cfg: DriverConfig, dt: float,
     f = f if f > v_sumo else v_sumo
     top = v_sumo + band
     return top if top < f else f  # (the planner keeps it in memory.v_intent)
+
+
+LAND_AHEAD = 2.0  # s: an acceleration lands on the lowest allowed speed of the lanes within this much driving
+
+
+def allowed_speed(cache: dict[str, float], net, lane: str, speed_factor: float, max_speed: float) -> float:
+    """The speed [m/s] SUMO lets the vehicle drive on `lane`: its limit x the vehicle's speed factor, at most
+    the vType's maxSpeed (inf off the network); `cache` holds it per lane (static)."""
+    if not lane:
+        return math.inf
+    v = cache.get(lane)
+    if v is None:
+        v = cache[lane] = min(net.lane_max_speed(lane) * speed_factor, max_speed)
+    return v
