@@ -200,7 +200,8 @@ class DynamicEgo(_Agent):
         allowed = allowed_speed(self._allowed, sumo, lane, self.speed_factor, self.max_speed)
         if self.path is not None:  # and on the lane it reaches within LAND_AHEAD: a lower limit after a junction
             ahead = self.path.lane_at(self.memory.s + LAND_AHEAD * self.state.vx)  # (Monaco: 22.8 -> 15.2 m/s)
-            allowed = min(allowed, allowed_speed(self._allowed, sumo, ahead, self.speed_factor, self.max_speed))
+            if ahead != lane:
+                allowed = min(allowed, allowed_speed(self._allowed, sumo, ahead, self.speed_factor, self.max_speed))
         path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast = plan(
             sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
             self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
