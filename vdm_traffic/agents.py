@@ -20,7 +20,9 @@ from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
 from vdm_traffic.driver.planner import plan, plan_settings
+from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.driver.sumo_wish import LAND_AHEAD, allowed_speed
+from vdm_traffic.recording import motion_values
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
 from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
@@ -147,8 +149,7 @@ class DynamicEgo(_Agent):
         super().__init__(vid, vehicle, road, dt)
         self.cfg = driver
         # read by every row and push: plain floats (a pydantic field read costs ~440 instructions, a NamedTuple's ~220)
-        d = self.mp.cog_to_front  # (d^2 + 2 lr d: cog_curvature's factor of kappa^2, the same number)
-        self._per_step = (driver.preview_time, d, d * d + 2.0 * self.mp.lr * d, self.mp.max_steer)
+        self._per_step = (driver.preview_time, self.mp.cog_to_front, self.mp.lr, self.mp.max_steer)
         self.k_us = understeer_gradient(self.mp)
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
@@ -223,22 +224,16 @@ class DynamicEgo(_Agent):
         """`_row(sumo, t, motion_values(...), ...)` in one positional build (the fields' orders are checked
         at import, here and in recording.motion_values): once per ego and step."""
         path, memory = self.path, self.memory
-        preview_time, d, body, max_steer = self._per_step
-        x, y, yaw, vx, vy, yaw_rate, gear = self.state
-        f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr, rpm, ax, ay = self.forces
-        throttle, brake, steer = self.controls
+        preview_time, d, lr, max_steer = self._per_step
+        state = self.state
         kappa = math.nan
         if path is not None:  # what the speed was planned for: the body and the steering's preview
             s = memory.s
-            kappa = path.peak_curvature(s - d, s, s + vx * preview_time)
-            # cog_curvature(kappa, d, lr) for a float: max(1 - k2, 0.25) inline (the same pick)
-            room = 1.0 - kappa * kappa * body
-            kappa = kappa * (0.25 if 0.25 > room else room) ** -0.5
+            kappa = cog_curvature(path.peak_curvature(s - d, s, s + state.vx * preview_time), d, lr)
         _, _, z, _, _, _, lane, _, edge, lane_pos, lateral, slope, v_desired, leader, gap, leader_speed, *_ = \
             self.reading
-        return _new_tuple(TrajectoryRow, (t, self.id, x, y, yaw, vx, vy, yaw_rate, ax, ay, throttle, brake, steer,
-                                          steer * max_steer, gear + 1, rpm, f_drive, f_brake, f_aero, f_roll, f_grade,
-                                          f_yf, f_yr, z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
+        return _new_tuple(TrajectoryRow, (t, self.id, *motion_values(state, self.forces, self.controls, max_steer),
+                                          z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
                                           leader_speed, slope, self.grade, sumo.in_junction(lane),
                                           memory.lane_change is not None, self.curve_limited, kappa, self.v_curve))
 

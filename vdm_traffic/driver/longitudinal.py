@@ -160,15 +160,7 @@ def longitudinal_command(
         coasting = -drag <= force < band  # released the brake; the throttle only for a real drive demand
     elif force < -drag:
         coasting = v > COAST_MIN_SPEED and force > -drag - mass * coast_band
-    if coasting:
-        throttle = brake = 0.0
-    elif full is None:
-        throttle, brake = pedals_for_force(force, v, gear, mp, drag)
-    elif force >= -drag:  # pedals_for_force with F_max known
-        span = full + drag
-        throttle, brake = ((force + drag) / span if span > 0.0 else 1.0), 0.0
-    else:
-        throttle, brake = 0.0, (-force - drag) / pedals.brake_force
+    throttle, brake = (0.0, 0.0) if coasting else pedals_for_force(force, v, gear, mp, drag, full)
     # the other pedal for a light demand only once the speed is off the target by more than switch_error
     if brake > 0.0 and not braking:
         if force > -drag - mass * SWITCH_FIRM and v - v_target < switch_error:

@@ -42,13 +42,7 @@ def next_target_speed(v_wanted: float, v_then: float, v_now: float, accel: float
     dawdling, (1 - sigma) times the vType's); with `mean_accel` (the dawdled mean, (1 - sigma/2)
     times it) SUMO accelerating is followed at that mean, not at each step's random draw.
     """
-    bound = wish_bound(v_wanted, v_then, accel, decel, dt)
-    if bound > 0:
-        return v_now + (v_wanted - v_then if mean_accel is None else mean_accel * dt)
-    if bound < 0:
-        v = v_now + (v_wanted - v_then)
-        return v if v > 0.0 else 0.0
-    return v_wanted
+    return sumo_target(v_wanted, v_then, v_now, accel, decel, dt, mean_accel)[0]
 
 
 def sumo_target(v_wanted: float, v_then: float, v_now: float, accel: float, decel: float, dt: float,

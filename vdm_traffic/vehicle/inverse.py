@@ -59,15 +59,16 @@ def required_force(v: float, accel: float, mp: ModelParams, road: Road) -> float
     return mp.mass * accel + f_aero + f_roll + f_grade
 
 
-def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams, drag: float | None = None
-                     ) -> tuple[float, float]:
+def pedals_for_force(force: float, v: float, gear: int, mp: ModelParams, drag: float | None = None,
+                     full: float | None = None) -> tuple[float, float]:
     """(throttle, brake) giving wheel force `force` [N] at speed v in `gear`, not yet clipped to 1:
     through the full-load wheel force and the engine drag, or the full-brake force (throttle 1 when no
-    drive force exists). drag: F_drag [N] if the caller has it (`engine_drag_force`)."""
+    drive force exists). drag, full: F_drag and F_max [N] if the caller has them (`engine_drag_force`,
+    `max_drive_force`, or both from `pedal_forces`)."""
     if drag is None:
         drag = engine_drag_force(v, gear, mp, FloatOps)
     if force >= -drag:
-        span = max_drive_force(v, gear, mp, FloatOps) + drag
+        span = (max_drive_force(v, gear, mp, FloatOps) if full is None else full) + drag
         return ((force + drag) / span if span > 0.0 else 1.0), 0.0
     return 0.0, (-force - drag) / mp.brake_force
 
