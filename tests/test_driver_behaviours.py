@@ -145,6 +145,39 @@ def test_merging_onto_a_busy_motorway_neither_stalls_nor_turns_back(tmp_path, se
     assert np.max(np.abs(c["ay"])) <= 2.5  # no swerve back
 
 
+def test_a_change_the_route_needs_through_a_bend_keeps_curve_and_change_within_the_curve_limit(tmp_path):
+    """A two-lane R 40 m, 150 degree bend whose right lane ends (the route needs the left one), the ego
+    inserted on the right lane inside the bend at 12 m/s: the change runs through the bend. Its speed is
+    held to v^2 (kappa + d'') <= curve_lateral_accel (lane_choice.lane_change_speed): |a_y| during the
+    change 4.38 m/s^2 (within the 0.5 of realised over planned); with the change's own cap alone 5.57."""
+    from geometry_nets import _shape, arc_points
+    from sumo_nets import _netconvert
+    pts = arc_points(40.0, 150.0, 2.0, lead=300.0)[:-1]  # to the arc's end
+    (x0, y0), (x1, y1) = pts[0], pts[-1]
+    _netconvert(tmp_path, f"""\
+        <node id="n0" x="{x0}" y="{y0}"/>
+        <node id="n1" x="{x1:.3f}" y="{y1:.3f}" type="priority"/>
+        <node id="n2" x="{x1:.3f}" y="{y1 + 400.0:.3f}"/>
+        """, f"""\
+        <edge id="a" from="n0" to="n1" numLanes="2" speed="13.89" shape="{_shape(pts)}"/>
+        <edge id="b" from="n1" to="n2" numLanes="1" speed="13.89"/>
+        """, """\
+        <connection from="a" to="b" fromLane="1" toLane="0"/>
+        """)
+    toml = b._scenario(tmp_path, f"""\
+        {b.EGO_VTYPE.format(sigma=0)}
+        <vehicle id="ego" type="ego_type" depart="0" departLane="0" departPos="320" departSpeed="12">
+            <route edges="a b"/></vehicle>
+        """, 40.0, b.EGO)
+    s = run_scenario(toml, tmp_path / "out")
+    assert s["egos"]["ego"]["end_reason"] == "arrived"
+    c = trajectory(tmp_path / "out", "ego")
+    changing = c["lane_change"].astype(bool)
+    assert changing.sum() > 20
+    assert np.max(np.abs(c["ay"][changing])) <= CFG.curve_lateral_accel + 0.5
+    _no_collision(tmp_path / "out")
+
+
 # -- 2. held at its lane's end for a change: the car creeps into it at CREEP_SPEED -------------------
 def test_a_car_held_at_its_lane_end_creeps_into_the_change(tmp_path):
     toml, end = b.lane_end_wait(tmp_path)
