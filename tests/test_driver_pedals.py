@@ -198,3 +198,24 @@ def test_creeping_up_a_queue_stays_on_the_brake(sedan_mp):
     assert _cmd(sedan_mp, 1.0, wish - _coast_decel(sedan_mp, 10.0) + _coast_decel(sedan_mp, 1.0), braking=True,
                 gear=0).throttle == 0.0
     assert _cmd(sedan_mp, 1.0, 2.6, braking=True, gear=0).throttle > 0.0
+
+
+@pytest.mark.parametrize("v, shaped", [(3.0, True), (12.0, True), (0.8, False)])
+def test_small_speed_errors_are_closed_over_the_time_constant_from_walking_pace(sedan_mp, v, shaped):
+    """drive(): a small demand (a 0.1 m/s over-speed, 1 m/s^2 as a one-step demand) is closed over
+    speed_time_constant (shaped_demand) from 1 m/s up, then low-passed; below 1 m/s (stopping, moving off)
+    it is followed as SUMO asks. Shaping began at 5 m/s before: at 3 m/s in a junction turn, with the
+    body-frame speed creeping up ~0.15 m/s while coasting in first gear, the one-step demand was a firm
+    brake pulse (Monaco: 6 of its 51 switches)."""
+    from vdm_traffic.driver.driver import DriverMemory, drive
+    from vdm_traffic.driver.path import LanePath
+    from vdm_traffic.vehicle.inverse import understeer_gradient
+    from vdm_traffic.vehicle.state import VehicleState
+    cfg = DriverConfig()
+    path = LanePath(["l"], [(float(x), 0.0) for x in range(0, 201, 10)], [0.0])
+    state = VehicleState(50.0, 0.0, 0.0, v, 0.0, 0.0, 1)
+    act = drive(0.0, state, v - 0.1, 0.1, path, DriverMemory(), sedan_mp, Road(), cfg, understeer_gradient(sedan_mp), 0.1)
+    one_step = -0.1 / 0.1
+    demand = shaped_demand(one_step, 0.1, cfg.speed_time_constant, cfg.accel_filter_band) if shaped else one_step
+    # the low-pass from a zero demand before: one step of dt / accel_filter_time
+    assert act.memory.accel_ff == pytest.approx(demand * 0.1 / cfg.accel_filter_time, rel=1e-9)

@@ -15,7 +15,7 @@ from typing import NamedTuple
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from vdm_traffic.driver.lateral import LateralConstants, LateralGains, lateral_command, lateral_constants
-from vdm_traffic.driver.longitudinal import (COAST_MIN_SPEED, GainValues, LongitudinalCommand, LongitudinalGains,
+from vdm_traffic.driver.longitudinal import (SHAPE_MIN_SPEED, GainValues, LongitudinalCommand, LongitudinalGains,
                                              gain_values, longitudinal_command, shaped_demand)
 from vdm_traffic.driver.path import LanePath, Projection
 from vdm_traffic.driver.reference import DrivePath
@@ -51,7 +51,7 @@ class DriverConfig(BaseModel):
     intent_decay: float = Field(0.5, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
     accel_filter_time: float = Field(0.25, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")
     accel_filter_band: float = Field(1.5, gt=0, description="demands within +-this are low-passed; beyond it they act at once, m/s^2")
-    speed_time_constant: float = Field(0.3, ge=0, description="small speed errors (demands within accel_filter_band) above 5 m/s are closed over this time, not in one step, s (with the 0.25 s low-pass: damping ratio 0.55, not 0.25)")
+    speed_time_constant: float = Field(0.3, ge=0, description="small speed errors (demands within accel_filter_band) above 1 m/s are closed over this time, not in one step, s (with the 0.25 s low-pass: damping ratio 0.55, not 0.25)")
     lane_change_lateral_accel: float = Field(1.5, gt=0, description="peak lateral acceleration of a lane change's offset profile, m/s^2 (sets its length with lane_change_time and lane_change_min_length)")
     lane_change_max_decel: float = Field(2.0, gt=0, description="no discretionary lane change while braking harder than this, m/s^2 (nor while curve-limited)")
     lane_change_reversal_time: float = Field(30.0, ge=0, description="a discretionary change back to the lane left less than this ago is refused, s")
@@ -256,8 +256,8 @@ def drive(
     if filter_time > 0.0 and not curve_limited and not follow_rate:
         small = -band < accel < band and -band < accel_ff < band
         # small errors closed over speed_time_constant, not in one step (shaped_demand: a lightly damped
-        # loop otherwise); not when stopping or creeping: there SUMO's wish is followed closely
-        if vx > COAST_MIN_SPEED:
+        # loop otherwise); not when stopping or moving off: there SUMO's wish is followed closely
+        if vx > SHAPE_MIN_SPEED:
             accel = shaped_demand(accel, reach, time_constant, band)
         if small:
             gain = dt / filter_time  # min(., 1.0) inline

@@ -19,6 +19,7 @@ from vdm_traffic.vehicle.state import ModelParams, Road
 
 LOW_SPEED_PEDAL_BAND = 0.5  # m/s^2 added to pedal_band at standstill, fading out at COAST_MIN_SPEED
 COAST_MIN_SPEED = 5.0  # m/s: slower, the brake does the stopping precisely
+SHAPE_MIN_SPEED = 1.0  # m/s: slower (stopping, moving off), small speed errors are closed in one step (driver.drive)
 SWITCH_FIRM = 1.0  # m/s^2 beyond coasting: a demand this firm moves the foot to the other pedal at once
 
 
