@@ -14,7 +14,8 @@ import behaviour_nets as b
 from cosim_helpers import run_scenario, trajectory
 from vdm_traffic.driver.driver import DriverConfig
 from vdm_traffic.driver.lane_choice import LC_SPEED_MARGIN
-from vdm_traffic.driver.planner import CREEP_SPEED, CURVE_BRAKE_MAX
+from vdm_traffic.driver.path_update import CURVE_BRAKE_MAX
+from vdm_traffic.driver.planner import CREEP_SPEED
 from vdm_traffic.driver.sumo_wish import next_target_speed
 
 pytestmark = pytest.mark.sumo
@@ -92,12 +93,12 @@ def test_a_blocked_lane_change_goes_back_and_is_made_later(tmp_path, fast_pos):
 
 
 def test_a_change_blocked_only_by_the_follower_once_the_body_is_across_is_completed(tmp_path):
-    """Blocked 1.5 s into the change, 1.15 m across (the body 0.45 m into a_1; past planner.LC_COMMITTED):
+    """Blocked 1.5 s into the change, 1.15 m across (the body 0.45 m into a_1; past path_update.LC_COMMITTED):
     SUMO's block is the fast car behind (its secure gap for an instantaneous change), and the change is
     made, not called off half-way (before: the return overshot to 1.98 m, and on the busy motorway of
     highway_merge such returns ended at the merge lane's end, standing). The fast car brakes for the ego
     within its vType's decel (4.5 m/s^2), no emergency braking, no collision, the gap never below 20 m."""
-    from vdm_traffic.driver.planner import LC_COMMITTED
+    from vdm_traffic.driver.path_update import LC_COMMITTED
     out = tmp_path / "out"
     seen = b.probe(b.blocked_change(tmp_path, 60.0), out, 25.0, ("fast",))
     steps = seen["steps"]

@@ -13,7 +13,7 @@ import pytest
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory
 from vdm_traffic.driver.path import LanePath
 from vdm_traffic.driver.lane_choice import lane_change_length
-from vdm_traffic.driver.planner import lookahead
+from vdm_traffic.driver.path_update import lookahead
 from vdm_traffic.driver.reference import REFINE_CUTOFF, drawn_arcs, drive_path
 from vdm_traffic.driver.speed_profile import (braking_profile, cog_curvature, comfortable_lateral_accel, curve_speed,
                                               drivable_curvature, full_lock_curvature, turn_speed)

@@ -252,7 +252,7 @@ def test_a_path_extended_keeps_the_lanes_behind_the_ego():
     """An extension starts at the lanes behind (a junction turn spread beyond it stays in the line)."""
     from types import SimpleNamespace
     from vdm_traffic.driver.path import shape_length
-    from vdm_traffic.driver.planner import path_from
+    from vdm_traffic.driver.path_update import path_from
     net, route = FakeNet(), ["a", "b", "c"]
     behind = ("a_1", ":J_0_0", ":J_1_0")
     path = path_from(net, "ego", route, "b_0", 1, 150.0, SimpleNamespace(lanes=("b_0", "c_0")), behind=behind)
