@@ -1,4 +1,5 @@
-"""The generated float kernel equals the generic physics it is traced from, bit for bit."""
+"""The generated Python float kernel equals the generic physics it is traced from, bit for bit
+(the C kernel emitted from the same trace equals the Python one: tests/test_ckernel.py)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,10 @@ import math
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from vdm_traffic.vehicle import codegen
+from vdm_traffic.vehicle import kernels
 from vdm_traffic.vehicle.backend import FloatOps
-from vdm_traffic.vehicle.codegen import Sym, TraceOps, compile_kernel, float_kernel
+from vdm_traffic.vehicle.codegen import Sym, TraceOps, compile_kernel
+from vdm_traffic.vehicle.kernels import float_kernel
 from vdm_traffic.vehicle.integrate import step_generic, substeps
 from vdm_traffic.vehicle.model import step, stepper
 from vdm_traffic.vehicle.params import RPM_TO_RAD_S, load_preset, preset_names, with_overrides
@@ -38,6 +40,15 @@ VEHICLES[("suv-no-kickdown", "saturating")] = compile_params(with_overrides(load
 speeds = st.one_of(st.just(0.0), st.floats(0.0, 0.5), st.floats(0.0, 50.0))
 # throttle levels of the schedule: closed, light, the load knee, the kickdown band, full
 throttles = st.one_of(st.sampled_from([0.0, 0.15, 0.3, 0.5, 0.8, 0.9, 0.95, 1.0]), st.floats(0.0, 1.0))
+_PYTHON_KERNELS: dict = {}
+
+
+def python_kernel(vehicle, kinematic, packed=False):
+    """The Python kernel itself (`float_kernel` may select the C one)."""
+    key = (vehicle, kinematic, packed)
+    if key not in _PYTHON_KERNELS:
+        _PYTHON_KERNELS[key] = compile_kernel(VEHICLES[vehicle], kinematic, packed)
+    return _PYTHON_KERNELS[key]
 
 
 @settings(max_examples=400, deadline=None)
@@ -65,6 +76,10 @@ def test_kernel_is_bit_identical_to_generic_floats(vehicle, kinematic, pose, vx,
     packed = stepper(mp, dt, kinematic=kinematic)(state, c, r)  # the kernel taking the tuples as they are
     assert type(packed[0]) is VehicleState and tuple(packed[0]) == tuple(reference[0])
     assert tuple(packed[1]) == tuple(reference[1])
+    for python in (python_kernel(vehicle, kinematic)(*state, *c, *r, n, dt / n),
+                   python_kernel(vehicle, kinematic, packed=True)(n, dt / n, state, c, r)):
+        assert type(python[0]) is VehicleState and tuple(python[0]) == tuple(reference[0])
+        assert tuple(python[1]) == tuple(reference[1])
 
 
 @settings(max_examples=400, deadline=None)
@@ -87,6 +102,8 @@ def test_kernel_is_bit_identical_through_the_shift_schedule(vehicle, kinematic, 
     fast = step(state, c, mp, r, dt, kinematic=kinematic)
     reference = step_generic(state, c, mp, r, n, dt / n, kinematic, FloatOps)
     assert tuple(fast[0]) == tuple(reference[0]) and tuple(fast[1]) == tuple(reference[1])
+    python = python_kernel(vehicle, kinematic)(*state, *c, *r, n, dt / n)
+    assert tuple(python[0]) == tuple(reference[0]) and tuple(python[1]) == tuple(reference[1])
     assert abs(fast[0].gear - gear) <= n  # one gear change per substep at most
 
 
@@ -98,7 +115,7 @@ def test_single_substep_runs_the_peeled_step_only(sedan_mp):
 
 
 def test_parameters_fold_into_constants(sedan_mp):
-    source = float_kernel(sedan_mp).source
+    source = compile_kernel(sedan_mp).source
     assert "for _ in range(n - 1):" in source
     # m g appears as one folded number (1500 kg * 9.80665), not as a product computed per call
     assert repr(1500.0 * 9.80665) in source
@@ -116,13 +133,14 @@ def test_kernels_are_cached_per_vehicle_and_mode(sedan_mp):
 
 
 def test_caches_are_bounded(monkeypatch, sedan_mp):
-    monkeypatch.setattr(codegen, "CACHE_SIZE", 3)
-    monkeypatch.setattr(codegen, "_BY_ID", ({}, {}))
-    monkeypatch.setattr(codegen, "_BY_VALUE", {})
+    monkeypatch.setattr(kernels, "CACHE_SIZE", 3)
+    monkeypatch.setattr(kernels, "_BY_ID", ({}, {}))
+    monkeypatch.setattr(kernels, "_BY_VALUE", {})
+    monkeypatch.setenv("VDM_TRAFFIC_KERNEL", "python")  # (five compiles otherwise)
     variants = [sedan_mp._replace(mass=1000.0 + i) for i in range(5)]
-    kernels = [float_kernel(mp) for mp in variants]
-    assert len(codegen._BY_ID[0]) == 3 and len(codegen._BY_VALUE) == 3
-    assert float_kernel(variants[-1]) is kernels[-1]
+    built = [float_kernel(mp) for mp in variants]
+    assert len(kernels._BY_ID[0]) == 3 and len(kernels._BY_VALUE) == 3
+    assert float_kernel(variants[-1]) is built[-1]
 
 
 def test_tracing_refuses_python_branches_on_traced_values():

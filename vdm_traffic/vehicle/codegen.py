@@ -27,7 +27,7 @@ from bisect import bisect_right
 import itertools
 import math
 import re
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 from vdm_traffic.vehicle.backend import FloatOps
 from vdm_traffic.vehicle.dynamics import forces_of, make_rates, step_constants
@@ -212,12 +212,29 @@ class _Emitter:
         pending = [(old, new) for old, new in zip(state, new_state) if new is not old and old not in direct]
         assert not any(new in direct for _, new in pending), "a new state value is an overwritten old one"
         lines = self.lines("body", names)
-        if pending:
-            lines.append(", ".join(o.name for o, _ in pending) + " = " + ", ".join(self.ref(n, names) for _, n in pending))
-        return lines
+        return lines + self.carry(pending, names) if pending else lines
+
+    def carry(self, pending: list[tuple[Sym, Any]], names: dict[Sym, str]) -> list[str]:
+        """The state values not written directly, carried into the state names at once (a tuple assignment)."""
+        return [", ".join(o.name for o, _ in pending) + " = " + ", ".join(self.ref(n, names) for _, n in pending)]
 
 
-def _source(params: ModelParams, kinematic: bool, packed: bool = False) -> tuple[str, dict[str, Any]]:
+class Trace(NamedTuple):
+    """The traced step of one vehicle, ready for an emitter (Python here, C in `ckernel`)."""
+
+    state: list  # the state inputs (Sym), in VehicleState's order
+    start: list  # the hold block's start copies (Sym) of START_NAMES
+    new_state: tuple  # the state after one substep (Sym or constants)
+    forces: tuple  # the force breakdown of that substep
+    emitter: "_Emitter"
+
+    def hold_blocks(self) -> bool:
+        """pacejka: the substeps run in hold blocks, the held part computed at each block's start."""
+        return bool(self.emitter.statements("held"))
+
+
+def trace(params: ModelParams, kinematic: bool) -> Trace:
+    """Run the generic step (`advance` on `make_rates`, then `forces_of`) once on symbolic values."""
     state = [Sym("input", name=n, varying=True) for n in STATE_NAMES]
     inv = {n: Sym("input", name=n) for n in INVARIANT_INPUTS}
     controls = Controls(*(inv[n] for n in Controls._fields))
@@ -228,8 +245,12 @@ def _source(params: ModelParams, kinematic: bool, packed: bool = False) -> tuple
     new_state, out = advance(make_rates(params, k, TraceOps, tuple(start)), TraceOps, inv["h"], *state)
     _, _, _, vx, vy, r, _ = state
     forces = forces_of(out, k, params, r, vx, vy, TraceOps)
+    return Trace(state, start, tuple(new_state), tuple(forces), _Emitter(tuple(new_state), tuple(forces)))
 
-    em = _Emitter(tuple(new_state), tuple(forces))
+
+def _source(params: ModelParams, kinematic: bool, packed: bool = False) -> tuple[str, dict[str, Any]]:
+    tr = trace(params, kinematic)
+    state, start, new_state, forces, em = tr
     ind = "    "
     if packed:  # the state, controls and road as the tuples they are, n and h first (bound by `model.stepper`)
         src = ["def kernel(n, h, state, controls, road):"]
@@ -238,9 +259,9 @@ def _source(params: ModelParams, kinematic: bool, packed: bool = False) -> tuple
     else:
         src = [f"def kernel({', '.join((*STATE_NAMES, *INVARIANT_INPUTS[:-1], 'n', 'h'))}):"]
     src += [ind + line for line in em.lines("pre")]
-    loop = em.loop_lines(state, tuple(new_state))
+    loop = em.loop_lines(state, new_state)
     held = [f"{s.name} = {n}" for s, n in zip(start, START_NAMES) if s in em.section] + em.lines("held")
-    if len(held) > sum(s in em.section for s in start):  # pacejka: blocks of hold substeps, the held part at each start
+    if tr.hold_blocks():
         src.append(ind + "done, hold = 0, _hold_substeps(h)")
         src.append(ind + "while True:")
         src += [2 * ind + line for line in held]
@@ -277,35 +298,4 @@ def compile_kernel(params: ModelParams, kinematic: bool = False, packed: bool = 
          namespace)
     kernel = namespace["kernel"]
     kernel.source = source  # for inspection: print(float_kernel(mp).source)
-    return kernel
-
-
-_BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {}, {}, {})  # dynamic, kinematic; packed alike
-_BY_VALUE: dict[tuple[ModelParams, bool, bool], Callable] = {}
-CACHE_SIZE = 256  # kernels per cache; the oldest is dropped beyond this
-
-
-def _bounded_put(cache: dict, key: Any, value: Any) -> None:
-    if len(cache) >= CACHE_SIZE:
-        del cache[next(iter(cache))]
-    cache[key] = value
-
-
-def float_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
-                 ) -> Callable[..., tuple[VehicleState, Forces]]:
-    """The compiled kernel for these parameters (`compile_kernel`), generated on first use (~4 ms).
-
-    Looked up by identity first (hashing the parameter tables costs ~2 us, too much for every
-    step; the cache holds the parameters, so an id is not reused while cached), then by value,
-    so equal vehicles (the same preset in many runs of a batch worker) share one kernel.
-    """
-    by_id = _BY_ID[kinematic + 2 * packed]
-    hit = by_id.get(id(params))
-    if hit is not None and hit[0] is params:
-        return hit[1]
-    kernel = _BY_VALUE.get((params, kinematic, packed))
-    if kernel is None:
-        kernel = compile_kernel(params, kinematic, packed)
-        _bounded_put(_BY_VALUE, (params, kinematic, packed), kernel)
-    _bounded_put(by_id, id(params), (params, kernel))
     return kernel

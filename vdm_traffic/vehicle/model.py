@@ -19,7 +19,7 @@ from functools import partial
 from typing import Callable, ClassVar, Protocol, runtime_checkable
 
 from vdm_traffic.vehicle.backend import FloatOps, clip, ops_for
-from vdm_traffic.vehicle.codegen import float_kernel
+from vdm_traffic.vehicle.kernels import float_kernel
 from vdm_traffic.vehicle.dynamics import StateDerivative, derivatives, kinematic_derivatives
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP, step_generic, substeps

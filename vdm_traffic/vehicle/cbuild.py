@@ -1,0 +1,126 @@
+"""Compiling a generated C source into a CPython extension once, cached on disk, and loading it.
+
+The compiler is $CC (default `cc`), run as
+    $CC -O2 -ffp-contract=off -fno-fast-math -fPIC -shared -I<Python include> src.c -o <name><ext suffix> -lm
+(-ffp-contract=off: no fused multiply-add, so every operation rounds as Python's floats do).
+The file's name is a hash of the source, the compiler command, the Python version and the
+extension suffix, so a stale file can never be loaded; it lives in $VDM_TRAFFIC_CACHE_DIR,
+else $XDG_CACHE_HOME/vdm_traffic, else ~/.cache/vdm_traffic (a per-process temporary directory
+when that cannot be written). It is compiled under a temporary name in that directory and
+moved into place with os.replace, so batch workers compiling the same kernel at once never
+load a partial file. Every failure is a `BuildError` naming its reason in one line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import os
+import shlex
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+
+FLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared")
+NAME_MARK = "@MODULE@"  # where the source names its module (PyInit_<name>): filled in from the hash
+COMPILE_TIMEOUT = 120.0  # s
+# what this process built or loaded: for tests and the bench ("compiled": compiler runs, "seconds": their time)
+STATS = {"compiled": 0, "loaded": 0, "seconds": 0.0}
+_MODULES: dict[str, ModuleType] = {}
+_temp_dir: list[Path] = []
+
+
+class BuildError(Exception):
+    """The extension cannot be built or loaded here (the message says why, in one line)."""
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are kept (see the module doc)."""
+    explicit = os.environ.get("VDM_TRAFFIC_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "vdm_traffic"
+
+
+def _writable_dir() -> Path:
+    d = cache_dir()
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=d, prefix=".probe-")
+        os.close(fd)
+        os.unlink(probe)
+        return d
+    except OSError:
+        if not _temp_dir:
+            _temp_dir.append(Path(tempfile.mkdtemp(prefix="vdm_traffic-kernels-")))
+        return _temp_dir[0]
+
+
+def compile_command() -> list[str]:
+    """The compiler and its flags (without the source and output files)."""
+    cc = shlex.split(os.environ.get("CC") or "cc") or ["cc"]
+    return [*cc, *FLAGS, "-I" + sysconfig.get_paths()["include"]]
+
+
+def module_name(source: str, command: list[str]) -> str:
+    """vdm_kernel_<hash of the source, the compiler command, the Python version, the extension suffix>."""
+    key = "\0".join((source, shlex.join(command), sys.version, importlib.machinery.EXTENSION_SUFFIXES[0]))
+    return "vdm_kernel_" + hashlib.sha256(key.encode()).hexdigest()[:32]
+
+
+def _compile(source: str, command: list[str], target: Path) -> None:
+    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
+    if not headers.is_file():
+        raise BuildError(f"no Python headers ({headers} is missing; install the python3-dev package)")
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    src = tmp + ".c"
+    try:
+        Path(src).write_text(source)
+        t0 = time.perf_counter()
+        try:
+            done = subprocess.run([*command, src, "-o", tmp, "-lm"], capture_output=True, text=True,
+                                  timeout=COMPILE_TIMEOUT)
+        except (OSError, subprocess.SubprocessError) as err:
+            raise BuildError(f"the C compiler {command[0]!r} cannot be run ({type(err).__name__}: {err}; "
+                             "set CC to a C compiler)") from None
+        STATS["seconds"] += time.perf_counter() - t0
+        if done.returncode != 0:
+            first = next((line for line in (done.stderr + done.stdout).splitlines() if line.strip()), "no output")
+            raise BuildError(f"the C compiler {command[0]!r} failed (exit {done.returncode}): {first.strip()}")
+        STATS["compiled"] += 1
+        os.replace(tmp, target)
+    except OSError as err:
+        raise BuildError(f"cannot write the compiled kernel in {target.parent} ({err})") from None
+    finally:
+        for path in (src, tmp):
+            if os.path.exists(path):
+                os.unlink(path)
+
+
+def load_extension(source: str) -> ModuleType:
+    """The extension compiled from `source` (which names its module NAME_MARK), compiled on first use."""
+    command = compile_command()
+    name = module_name(source, command)
+    module = _MODULES.get(name)
+    if module is not None:
+        return module
+    target = _writable_dir() / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
+    if not target.is_file():
+        _compile(source.replace(NAME_MARK, name), command, target)
+    try:
+        loader = importlib.machinery.ExtensionFileLoader(name, str(target))
+        spec = importlib.util.spec_from_file_location(name, str(target), loader=loader)
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+    except Exception as err:  # a foreign or damaged file: ImportError, OSError
+        raise BuildError(f"cannot load {target} ({type(err).__name__}: {err})") from None
+    STATS["loaded"] += 1
+    _MODULES[name] = module
+    return module

@@ -1,0 +1,92 @@
+"""Which float kernel a vehicle runs: the C one (`ckernel`) when it can be built, else the Python one (`codegen`).
+
+Both are emitted from the same trace of the generic physics and give bit-identical results
+(tests/test_ckernel.py); the C kernel costs ~1 us per call instead of ~9 us (warm). The
+environment variable VDM_TRAFFIC_KERNEL chooses:
+    auto (default)  the C kernel; if it cannot be built (no compiler, no Python headers, a compile
+                    or load error) the Python kernel, with one warning per process naming the reason
+    python          the Python kernel, never compiling
+    c               the C kernel, or a one-line InputError saying why it cannot be built
+Kernels are cached per vehicle in memory here, and the compiled C extension on disk (`cbuild`).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from typing import Any, Callable
+
+from vdm_traffic.errors import InputError
+from vdm_traffic.vehicle.cbuild import BuildError
+from vdm_traffic.vehicle.ckernel import c_kernel
+from vdm_traffic.vehicle.codegen import compile_kernel
+from vdm_traffic.vehicle.state import Forces, ModelParams, VehicleState
+
+ENV_KERNEL = "VDM_TRAFFIC_KERNEL"
+KERNEL_CHOICES = ("auto", "python", "c")
+
+_BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {}, {}, {})  # dynamic, kinematic; packed alike
+_BY_VALUE: dict[tuple[ModelParams, bool, bool], Callable] = {}
+CACHE_SIZE = 256  # kernels per cache; the oldest is dropped beyond this
+# auto: why the C kernel could not be built in this process (not retried: each attempt would run the compiler)
+_unavailable: list[str] = []
+
+
+def kernel_choice() -> str:
+    """VDM_TRAFFIC_KERNEL, checked."""
+    choice = os.environ.get(ENV_KERNEL, "auto").strip().lower() or "auto"
+    if choice not in KERNEL_CHOICES:
+        raise InputError(f"{ENV_KERNEL}: expected one of {', '.join(KERNEL_CHOICES)}, got {choice!r}")
+    return choice
+
+
+def build_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
+                 ) -> Callable[..., tuple[VehicleState, Forces]]:
+    """A new kernel of the kind VDM_TRAFFIC_KERNEL asks for (no in-memory cache)."""
+    choice = kernel_choice()
+    if choice == "c" or (choice == "auto" and not _unavailable):
+        try:
+            return c_kernel(params, kinematic, packed)
+        except BuildError as err:
+            if choice == "c":
+                raise InputError(f"{ENV_KERNEL}=c: the C vehicle kernel cannot be built: {err}") from None
+            _unavailable.append(str(err))
+            warnings.warn(f"vdm_traffic: the C vehicle kernel is unavailable ({err}); running the Python kernel "
+                          f"(same results, slower; set {ENV_KERNEL}=python to silence this)", RuntimeWarning,
+                          stacklevel=2)
+    return compile_kernel(params, kinematic, packed)
+
+
+def _bounded_put(cache: dict, key: Any, value: Any) -> None:
+    if len(cache) >= CACHE_SIZE:
+        del cache[next(iter(cache))]
+    cache[key] = value
+
+
+def float_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
+                 ) -> Callable[..., tuple[VehicleState, Forces]]:
+    """The float step kernel for these parameters (`build_kernel`), built on first use.
+
+    (x, y, yaw, vx, vy, yaw_rate, gear, throttle, brake, steer, grade, bank, mu, n, h), or
+    packed (n, h, state, controls, road) -> (VehicleState, Forces): n substeps of h seconds.
+    Looked up by identity first (hashing the parameter tables costs ~2 us, too much for every
+    step; the cache holds the parameters, so an id is not reused while cached), then by value,
+    so equal vehicles (the same preset in many runs of a batch worker) share one kernel.
+    """
+    by_id = _BY_ID[kinematic + 2 * packed]
+    hit = by_id.get(id(params))
+    if hit is not None and hit[0] is params:
+        return hit[1]
+    kernel = _BY_VALUE.get((params, kinematic, packed))
+    if kernel is None:
+        kernel = build_kernel(params, kinematic, packed)
+        _bounded_put(_BY_VALUE, (params, kinematic, packed), kernel)
+    _bounded_put(by_id, id(params), (params, kernel))
+    return kernel
+
+
+def clear_caches() -> None:
+    """Forget the kernels built in this process and a failed C build (tests; a changed VDM_TRAFFIC_KERNEL)."""
+    for cache in (*_BY_ID, _BY_VALUE):
+        cache.clear()
+    _unavailable.clear()
