@@ -254,12 +254,11 @@ static inline long k_bisect(const double *t, long len, double x) {
     while (lo < hi) { long mid = (lo + hi) / 2; if (x < t[mid]) hi = mid; else lo = mid + 1; }
     return lo;
 }
-/* int(q) with q >= 1 kept (integrate.hold_substeps) */
+/* integrate.hold_substeps: int(q), at least 1 (beyond 9e18 substeps more than any n: the same blocks) */
 static inline long k_hold(double q) {
     if (isinf(q)) { k_fail(5); return 1; }
     if (isnan(q)) { k_fail(6); return 1; }
-    long m = q >= 9.0e18 ? 9000000000000000000L : (long)q;
-    return m > 1 ? m : 1;
+    return q < 2.0 ? 1 : q >= 9.0e18 ? 9000000000000000000L : (long)q;
 }
 static PyObject *k_raise(void) {
     switch (kerr) {

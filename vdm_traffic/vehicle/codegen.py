@@ -1,10 +1,11 @@
 """Float kernels generated from the one physics source by tracing.
 
 A single vehicle on plain floats spends most of its time on Python overhead, not on
-arithmetic: calls through the backend, the rates closure, tuple packing. `float_kernel`
-runs the generic code (`dynamics.step_constants`, `dynamics.make_rates`,
-`integrate.advance`, `dynamics.forces_of`) once on symbolic values (`TraceOps`), with the
-vehicle's parameters as plain numbers, and emits one straight-line Python function:
+arithmetic: calls through the backend, the rates closure, tuple packing. `trace` runs the
+generic code (`dynamics.step_constants`, `dynamics.make_rates`, `integrate.advance`,
+`dynamics.forces_of`) once on symbolic values (`TraceOps`), with the vehicle's parameters as
+plain numbers; `compile_kernel` emits the graph as one straight-line Python function (and
+`ckernel` the same graph as C; `kernels.float_kernel` picks one):
 
     def kernel(x, y, yaw, vx, vy, r, gear, throttle, brake, steer, grade, bank, mu, n, h):
         <what depends only on parameters, controls, road and h>  (hoisted out of the loop)
@@ -297,5 +298,5 @@ def compile_kernel(params: ModelParams, kinematic: bool = False, packed: bool = 
     exec(compile(source, f"<vdm_traffic kernel {params.mass:g} kg{' kinematic' if kinematic else ''}>", "exec"),
          namespace)
     kernel = namespace["kernel"]
-    kernel.source = source  # for inspection: print(float_kernel(mp).source)
+    kernel.source = source  # for inspection: print(compile_kernel(mp).source)
     return kernel

@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 from vdm_traffic.errors import InputError
 from vdm_traffic.vehicle.cbuild import BuildError
-from vdm_traffic.vehicle.ckernel import c_kernel
+from vdm_traffic.vehicle.ckernel import Unsupported, c_kernel
 from vdm_traffic.vehicle.codegen import compile_kernel
 from vdm_traffic.vehicle.state import Forces, ModelParams, VehicleState
 
@@ -28,8 +28,10 @@ KERNEL_CHOICES = ("auto", "python", "c")
 _BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {}, {}, {})  # dynamic, kinematic; packed alike
 _BY_VALUE: dict[tuple[ModelParams, bool, bool], Callable] = {}
 CACHE_SIZE = 256  # kernels per cache; the oldest is dropped beyond this
-# auto: why the C kernel could not be built in this process (not retried: each attempt would run the compiler)
+# auto: why the C kernel cannot be built in this process (not retried: each attempt would run the compiler);
+# whether the one warning was given
 _unavailable: list[str] = []
+_warned: list[bool] = []
 
 
 def kernel_choice() -> str:
@@ -50,10 +52,13 @@ def build_kernel(params: ModelParams, kinematic: bool = False, packed: bool = Fa
         except BuildError as err:
             if choice == "c":
                 raise InputError(f"{ENV_KERNEL}=c: the C vehicle kernel cannot be built: {err}") from None
-            _unavailable.append(str(err))
-            warnings.warn(f"vdm_traffic: the C vehicle kernel is unavailable ({err}); running the Python kernel "
-                          f"(same results, slower; set {ENV_KERNEL}=python to silence this)", RuntimeWarning,
-                          stacklevel=2)
+            if not isinstance(err, Unsupported):  # this vehicle's trace only: others may still compile
+                _unavailable.append(str(err))
+            if not _warned:
+                _warned.append(True)
+                warnings.warn(f"vdm_traffic: the C vehicle kernel is unavailable ({err}); running the Python "
+                              f"kernel (same results, slower; {ENV_KERNEL}=python says nothing)", RuntimeWarning,
+                              stacklevel=3)
     return compile_kernel(params, kinematic, packed)
 
 
@@ -87,6 +92,5 @@ def float_kernel(params: ModelParams, kinematic: bool = False, packed: bool = Fa
 
 def clear_caches() -> None:
     """Forget the kernels built in this process and a failed C build (tests; a changed VDM_TRAFFIC_KERNEL)."""
-    for cache in (*_BY_ID, _BY_VALUE):
+    for cache in (*_BY_ID, _BY_VALUE, _unavailable, _warned):
         cache.clear()
-    _unavailable.clear()
