@@ -16,14 +16,15 @@ import shlex
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
 
-from cosim_helpers import ROOT, SHIPPED, run_cli, run_scenario, trajectory
+from cosim_helpers import ROOT, SHIPPED, run_scenario, trajectory
 from vdm_traffic.errors import InputError
 from vdm_traffic.vehicle import cbuild, kernels
-from vdm_traffic.vehicle.ckernel import _C_TEMPLATES, c_kernel, c_source
+from vdm_traffic.vehicle.ckernel import _C_TEMPLATES, Unsupported, c_kernel, c_source
 from vdm_traffic.vehicle.codegen import _TEMPLATES, compile_kernel
 from vdm_traffic.vehicle.integrate import hold_substeps
 from vdm_traffic.vehicle.params import load_preset, preset_names, with_overrides
@@ -163,7 +164,6 @@ def test_failing_compiler_falls_back_with_one_warning(fresh, monkeypatch):
         kernel = kernels.float_kernel(mp)
     assert hasattr(kernel, "source")  # the Python kernel
     assert bits(kernel(*state, *c, *r, 5, 0.02)) == bits(compile_kernel(mp)(*state, *c, *r, 5, 0.02))
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # one warning per process: the next vehicle says nothing
         assert hasattr(kernels.float_kernel(VEHICLES["suv"], kinematic=True), "source")
@@ -173,6 +173,27 @@ def test_missing_compiler_falls_back(fresh, monkeypatch):
     monkeypatch.setenv("CC", str(fresh / "no-such-cc"))
     with pytest.warns(RuntimeWarning, match="cannot be run"):
         assert hasattr(kernels.float_kernel(VEHICLES["city-car"]), "source")
+
+
+@needs_cc
+def test_a_trace_c_cannot_express_falls_back_for_that_vehicle_only(fresh, monkeypatch):
+    real = kernels.c_kernel
+
+    def picky(mp, kinematic=False, packed=False):
+        if mp is VEHICLES["suv"]:
+            raise Unsupported("no C form of 'cbrt'")
+        if mp is VEHICLES["city-car"]:
+            raise ZeroDivisionError("a defect")  # not a BuildError: reported alike, never a traceback
+        return real(mp, kinematic, packed)
+
+    monkeypatch.setattr(kernels, "c_kernel", picky)
+    with pytest.warns(RuntimeWarning, match="no C form of 'cbrt'"):
+        assert hasattr(kernels.float_kernel(VEHICLES["suv"]), "source")
+    assert not hasattr(kernels.float_kernel(VEHICLES["midsize-sedan"]), "source")  # the others still compile
+    assert hasattr(kernels.float_kernel(VEHICLES["city-car"]), "source")
+    monkeypatch.setenv("VDM_TRAFFIC_KERNEL", "c")
+    with pytest.raises(InputError, match="cannot be built: ZeroDivisionError: a defect"):
+        kernels.build_kernel(VEHICLES["city-car"])
 
 
 def test_c_choice_with_a_failing_compiler_is_a_one_line_input_error(fresh, monkeypatch):

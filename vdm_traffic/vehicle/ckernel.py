@@ -94,7 +94,8 @@ class _CEmitter(_Emitter):
             return "int" if values == ["int", "int"] else "long"
         if s.op in ("where", "minimum", "maximum", "clip") and len(set(values)) > 1 and "double" in values:
             raise Unsupported(f"{s.op} choosing between an int and a float (Python's result type varies)")
-        assert s.op in _NUMERIC, s.op
+        if s.op not in _NUMERIC:
+            raise Unsupported(f"no C form of {s.op!r}")
         return "double" if "double" in values else "long"
 
     @staticmethod

@@ -49,14 +49,15 @@ def build_kernel(params: ModelParams, kinematic: bool = False, packed: bool = Fa
     if choice == "c" or (choice == "auto" and not _unavailable):
         try:
             return c_kernel(params, kinematic, packed)
-        except BuildError as err:
+        except Exception as err:  # BuildError says why; anything else is a defect, reported the same way
+            reason = str(err) if isinstance(err, BuildError) else f"{type(err).__name__}: {err}"
             if choice == "c":
-                raise InputError(f"{ENV_KERNEL}=c: the C vehicle kernel cannot be built: {err}") from None
-            if not isinstance(err, Unsupported):  # this vehicle's trace only: others may still compile
-                _unavailable.append(str(err))
+                raise InputError(f"{ENV_KERNEL}=c: the C vehicle kernel cannot be built: {reason}") from None
+            if not isinstance(err, Unsupported):  # Unsupported: this vehicle's trace only, others may compile
+                _unavailable.append(reason)
             if not _warned:
                 _warned.append(True)
-                warnings.warn(f"vdm_traffic: the C vehicle kernel is unavailable ({err}); running the Python "
+                warnings.warn(f"vdm_traffic: the C vehicle kernel is unavailable ({reason}); running the Python "
                               f"kernel (same results, slower; {ENV_KERNEL}=python says nothing)", RuntimeWarning,
                               stacklevel=3)
     return compile_kernel(params, kinematic, packed)
