@@ -285,3 +285,29 @@ def test_cosimulation_rows_are_identical_with_either_kernel(tmp_path, monkeypatc
         other = rows_c[column]
         assert values.dtype == other.dtype, column
         assert values.tolist() == other.tolist() if values.dtype == object else values.tobytes() == other.tobytes()
+
+
+@needs_cc
+def test_the_disk_cache_keeps_the_most_recently_used_kernels(fresh, monkeypatch):
+    """Beyond MAX_CACHED files, a new build removes the least recently used (loading renews a file's time)."""
+    import importlib.machinery
+    import time
+    monkeypatch.setattr(cbuild, "MAX_CACHED", 2)
+    monkeypatch.setattr(cbuild, "_MODULES", {})  # nothing loaded in this process: each kernel from this cache
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    cache = fresh / "cache"
+    names = ["midsize-sedan", "suv", "compact-hatchback"]
+    built = []
+    for name in names[:2]:
+        kernels.float_kernel(VEHICLES[name])
+        (new,) = set(cache.glob("vdm_kernel_*" + suffix)) - set(built)
+        built.append(new)
+        time.sleep(0.05)  # distinct time stamps
+    first, second = built
+    kernels.clear_caches()
+    cbuild._MODULES.clear()
+    kernels.float_kernel(VEHICLES[names[0]])  # loaded from disk: now the most recently used
+    time.sleep(0.05)
+    kernels.float_kernel(VEHICLES[names[2]])  # a third build: the least recently used (second) goes
+    assert first.is_file() and not second.is_file()
+    assert len(list(cache.glob("vdm_kernel_*" + suffix))) == 2

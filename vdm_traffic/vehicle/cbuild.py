@@ -8,7 +8,10 @@ extension suffix, so a stale file can never be loaded; it lives in $VDM_TRAFFIC_
 else $XDG_CACHE_HOME/vdm_traffic, else ~/.cache/vdm_traffic (a per-process temporary directory
 when that cannot be written). It is compiled under a temporary name in that directory and
 moved into place with os.replace, so batch workers compiling the same kernel at once never
-load a partial file. Every failure is a `BuildError` naming its reason in one line.
+load a partial file. The directory keeps at most MAX_CACHED kernels (~45 kB each): a file's
+time stamp is renewed when it is loaded, and after a new build the least recently used beyond
+that are removed (a parameter sweep compiles one kernel per vehicle). Every failure is a
+`BuildError` naming its reason in one line.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from types import ModuleType
 FLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared")
 NAME_MARK = "@MODULE@"  # where the source names its module (PyInit_<name>): filled in from the hash
 COMPILE_TIMEOUT = 120.0  # s
+MAX_CACHED = 256  # kernel files kept in the cache directory (least recently used removed beyond)
 # what this process built or loaded: for tests and the bench ("compiled": compiler runs, "seconds": their time)
 STATS = {"compiled": 0, "loaded": 0, "seconds": 0.0}
 _MODULES: dict[str, ModuleType] = {}
@@ -96,12 +100,30 @@ def _compile(source: str, command: list[str], target: Path) -> None:
             raise BuildError(f"the C compiler {command[0]!r} failed (exit {done.returncode}): {first.strip()}")
         STATS["compiled"] += 1
         os.replace(tmp, target)
+        _prune(target.parent)
     except OSError as err:
         raise BuildError(f"cannot write the compiled kernel in {target.parent} ({err})") from None
     finally:
         for path in (src, tmp):
             if os.path.exists(path):
                 os.unlink(path)
+
+
+def _prune(directory: Path) -> None:
+    """Remove the least recently used kernel files beyond MAX_CACHED (best effort: another process may
+    remove the same file first)."""
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    files = []
+    for path in directory.glob("vdm_kernel_*" + suffix):
+        try:
+            files.append((path.stat().st_mtime, path))
+        except OSError:
+            continue
+    for _, path in sorted(files)[:max(len(files) - MAX_CACHED, 0)]:
+        try:
+            path.unlink()
+        except OSError:
+            pass
 
 
 def load_extension(source: str) -> ModuleType:
@@ -114,6 +136,11 @@ def load_extension(source: str) -> ModuleType:
     target = _writable_dir() / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
     if not target.is_file():
         _compile(source.replace(NAME_MARK, name), command, target)
+    else:
+        try:
+            os.utime(target)  # recently used: kept by _prune
+        except OSError:
+            pass
     try:
         loader = importlib.machinery.ExtensionFileLoader(name, str(target))
         spec = importlib.util.spec_from_file_location(name, str(target), loader=loader)
