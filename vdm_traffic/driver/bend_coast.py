@@ -44,6 +44,8 @@ COAST_HOLD = 0.6  # x a_c: once off the throttle for a bend, stay off while the 
 COAST_MIN_DECEL = 0.15  # m/s^2: a closed throttle slowing the car less than this (downhill) does not coast into bends
 BEND_DROP = 0.3  # m/s: a dip of the profile smaller than this below the speed before it is a ripple, not a bend
 BENDS_AHEAD = 3  # bends checked ahead of the car
+HOLD_TIME = 4.0  # s: braking, the car does not speed up for a bend this close that needs less than its speed ...
+HOLD_RISE = 1.0  # m/s: ... when the profile rises less than this above its speed before the bend
 
 
 Bends = tuple[list[float], list[float], list[float]]  # arc lengths [m], speeds [m/s], lowest of the next BENDS_AHEAD
@@ -114,3 +116,23 @@ def coast_for_bend(s: float, v: float, bends: Bends, a_coast_of: Callable[[], fl
         if need >= a_coast * share and coasting_time_lost(v, v1, a_coast, a_brake) <= max_loss:
             return True
     return False
+
+
+
+def hold_for_bend(s: float, v: float, bends: Bends, profile: list[float], s0: float, h: float, horizon: float,
+                  rise: float, ceiling: float) -> bool:
+    """Whether the car at arc length s [m] and speed v [m/s] stays off the throttle for the next bend of
+    `bends`: it needs less than v, lies within `horizon` m, and the speed it could reach before it (the
+    speed profile, `profile` with nodes at s0 + i h, and at most `ceiling` [m/s]: SUMO's wish) is less than
+    `rise` m/s above v (speeding up would buy nothing but two pedal switches)."""
+    s_bends, v_bends, lowest = bends
+    i = bisect_right(s_bends, s)
+    if i >= len(s_bends) or lowest[i] >= v:
+        return False
+    s1 = s_bends[i]
+    if v_bends[i] >= v or s1 - s > horizon:
+        return False
+    if ceiling < v + rise:
+        return True
+    a = int((s - s0) / h)
+    return max(profile[a if a > 0 else 0:int((s1 - s0) / h) + 1]) < v + rise

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Sequence
 
-from vdm_traffic.driver.bend_coast import coast_decel, coast_for_bend
+from vdm_traffic.driver.bend_coast import HOLD_RISE, HOLD_TIME, coast_decel, coast_for_bend, hold_for_bend
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, lane_change_peak_curvature
 from vdm_traffic.driver.lane_choice import lane_change_speed
 from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED
@@ -101,7 +101,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # field); the copy of memory made further down changes only v_intent, curve_limited and bend_coast
     vx = state.vx
     _, _, _, _, _, _, _, _, _, _, _, _, v_wanted, leader, gap, leader_speed, _, _, _, _, _ = reading
-    (_, _, _, _, steer_then, _, s_then, lc, _, _, _, _, v_intent_then, _, accel_ff, _, _, limited_then,
+    (_, _, _, _, steer_then, _, s_then, lc, _, _, _, _, v_intent_then, braking_then, accel_ff, _, _, limited_then,
      coasted_then) = memory
     v = vx if vx > 0.0 else 0.0
     # next_target_speed, and whether the wish is at a bound (wish_bound != 0: a rate, not a target)
@@ -150,12 +150,17 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # two pedal switches), where that costs little time
     bend = smoothed and v > COAST_MIN_SPEED and bend_coast_loss > 0.0 and coast_for_bend(
         s_end, v, path.bends, lambda: coast_decel(v, state.gear, mp, road), decel, bend_coast_loss, coasted_then)
-    if bend and v_target > vx:
+    # braking for a bend, with the next one close and slower than the car now: no throttle for the profile's
+    # small rise between them (brake, throttle, brake: two switches for ~0.03 s; Monaco's S-bends)
+    hold = (not bend and braking_then and smoothed and v > COAST_MIN_SPEED
+            and hold_for_bend(s_end, v, path.bends, path.profile, path.s[0], path.node_spacing, HOLD_TIME * v,
+                              HOLD_RISE, v_sumo))
+    if (bend or hold) and v_target > vx:
         curve_limited = True  # slower than SUMO's wish, for a curve ahead
     if curve_limited != limited_then or intent != v_intent_then or bend != coasted_then:
         # _replace(v_intent=.., curve_limited=.., bend_coast=..) positionally (one copy; the fields' order checked at import)
         memory = _new_tuple(DriverMemory, (*memory[:12], intent, *memory[13:17], curve_limited, bend))
-    coast = bend or (v_follow is not None and leader == leader_then[0]
+    coast = bend or hold or (v_follow is not None and leader == leader_then[0]
                      and leader_speed < leader_then[1] - LEADER_BRAKING * dt)
     if coast:
         # behind a braking leader that binds SUMO's wish: Krauss alternates its bounds there (brake hard, accelerate
