@@ -59,13 +59,14 @@ def curve(folder: Path, spacing: float, radius: float = 150.0, degrees: float = 
 
 
 def s_curve(folder: Path, radius: float = 80.0, degrees: float = 50.0, spacing: float = 10.0,
-            speed: float = 22.22) -> Path:
-    """Left arc, straight 30 m, right arc of the same radius (vertex every `spacing` m)."""
+            speed: float = 22.22, second_radius: float | None = None, straight: float = 30.0) -> Path:
+    """Left arc, `straight` m, right arc of `second_radius` (default: the same radius; vertex every `spacing` m)."""
     pts = arc_points(radius, degrees, spacing, lead=200.0)[:-1]
     x, y = pts[-1]
     h = math.radians(degrees)
-    x, y = x + 30.0 * math.cos(h), y + 30.0 * math.sin(h)
+    x, y = x + straight * math.cos(h), y + straight * math.sin(h)
     pts.append((x, y))
+    radius = radius if second_radius is None else second_radius
     arc = radius * h
     n = max(int(math.ceil(arc / spacing)), 1)
     cx, cy = x + radius * math.sin(h), y - radius * math.cos(h)  # centre to the right

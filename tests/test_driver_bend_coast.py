@@ -120,3 +120,40 @@ def test_a_bend_that_needs_a_little_less_speed_is_rolled_into_without_the_brake(
     assert np.percentile(np.abs(c["ay"]), 99) <= 4.0  # and no faster through it than the braked car's limit
     # what it costs: the module's estimate is 0.15 s at most; the braked car is not a constant-deceleration ramp
     assert ego["travel_time_s"] - braked_ego["travel_time_s"] <= 0.3
+
+
+def test_hold_for_bend_conditions():
+    """Off the throttle for the next bend only when it needs less than the speed now, lies within the
+    horizon, and the car could speed up by less than `rise` before it (profile, and SUMO's wish)."""
+    from vdm_traffic.driver.bend_coast import hold_for_bend
+    profile = [14.0] * 10 + [14.6] * 10 + [13.0 - 0.1 * i for i in range(10)] + [12.0] * 10  # nodes 1 m apart
+    bends = bend_minima(profile, 0.0, 1.0)
+    assert bends[0] == [30.0] and bends[1] == [12.0]
+    assert hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 1.0, 20.0)  # a 0.6 m/s rise: not worth it
+    assert not hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 0.5, 20.0)  # the rise is worth 0.5
+    assert hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 0.5, 14.3)  # but SUMO wants only 14.3
+    assert not hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 20.0, 1.0, 20.0)  # the bend is beyond the horizon
+    assert not hold_for_bend(5.0, 11.9, bends, profile, 0.0, 1.0, 56.0, 1.0, 20.0)  # it needs no less than now
+    assert not hold_for_bend(31.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 1.0, 20.0)  # past the last bend
+
+
+@pytest.mark.sumo
+def test_no_throttle_between_two_close_bends_when_it_would_buy_little(tmp_path):
+    """An S-bend (R 50 m left, 15 m straight, R 30 m right; 22.2 m/s lane): braking into the first, the
+    car could speed up by less than bend_hold_rise before the tighter second; it stays off the throttle
+    (brake, throttle, brake, throttle before: two switches more) for ~0.1 s of travel time."""
+    runs = {}
+    for rise in (None, 0.0):
+        folder = tmp_path / f"rise{rise}"
+        toml = g.s_curve(folder, radius=50.0, degrees=60.0, spacing=5.0, speed=22.22, second_radius=30.0,
+                         straight=15.0)
+        if rise is not None:
+            toml.write_text(toml.read_text() + f"\n[driver]\nbend_hold_rise = {rise}\n")
+        summary = run_scenario(toml, folder / "out")
+        ego = summary["egos"]["ego"]
+        assert ego["end_reason"] == "arrived" and ego["collisions"] == 0
+        runs[rise] = ego, trajectory(folder / "out", "ego")
+    (held_ego, held), (free_ego, free) = runs[None], runs[0.0]
+    assert _switches(held) == 2 and _switches(free) == 4
+    assert np.percentile(np.abs(held["ay"]), 99) <= 4.0 and np.min(held["ax"]) >= -3.0
+    assert held_ego["travel_time_s"] - free_ego["travel_time_s"] <= 0.2

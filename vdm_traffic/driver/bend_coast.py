@@ -44,8 +44,8 @@ COAST_HOLD = 0.6  # x a_c: once off the throttle for a bend, stay off while the 
 COAST_MIN_DECEL = 0.15  # m/s^2: a closed throttle slowing the car less than this (downhill) does not coast into bends
 BEND_DROP = 0.3  # m/s: a dip of the profile smaller than this below the speed before it is a ripple, not a bend
 BENDS_AHEAD = 3  # bends checked ahead of the car
-HOLD_TIME = 4.0  # s: braking, the car does not speed up for a bend this close that needs less than its speed ...
-HOLD_RISE = 1.0  # m/s: ... when the profile rises less than this above its speed before the bend
+HOLD_TIME = 4.0  # s: braking, the car does not speed up for a bend this close that needs less than its speed
+# (when it could speed up by less than DriverConfig.bend_hold_rise before it: hold_for_bend)
 
 
 Bends = tuple[list[float], list[float], list[float]]  # arc lengths [m], speeds [m/s], lowest of the next BENDS_AHEAD

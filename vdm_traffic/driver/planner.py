@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Sequence
 
-from vdm_traffic.driver.bend_coast import HOLD_RISE, HOLD_TIME, coast_decel, coast_for_bend, hold_for_bend
+from vdm_traffic.driver.bend_coast import HOLD_TIME, coast_decel, coast_for_bend, hold_for_bend
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, lane_change_peak_curvature
 from vdm_traffic.driver.lane_choice import lane_change_speed
 from vdm_traffic.driver.longitudinal import COAST_MIN_SPEED
@@ -58,12 +58,13 @@ class PlanSettings(NamedTuple):
     lane_change_min_speed: float  # m/s
     bend_coast_loss: float  # s
     intent: tuple[float, float]  # (intent_decay m/s^2, intent_band m/s): sumo_wish.intention's
+    bend_hold_rise: float  # m/s
 
 
 def plan_settings(cfg: DriverConfig, mp: ModelParams) -> PlanSettings:
     return PlanSettings(cfg.curve_decel, cfg.longitudinal.max_jerk, cfg.accel_filter_time, cfg.longitudinal.hold_speed,
                         mp.cog_to_front, cfg.lane_change_confirm, cfg.lane_change_min_speed, cfg.bend_coast_loss,
-                        (cfg.intent_decay, cfg.intent_band))
+                        (cfg.intent_decay, cfg.intent_band), cfg.bend_hold_rise)
 
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
@@ -93,7 +94,8 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     the leader's id and speed [m/s] at the last step (a braking leader is not sped up to). `road`: the
     grade the car is on (for its coasting deceleration into a bend, `bend_coast`)."""
     settings = plan_settings(cfg, mp) if settings is None else settings
-    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss, intent_of = settings
+    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss, intent_of, hold_rise = \
+        settings
     decel = min(curve_decel, cf_decel)
     path, memory, fresh = update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
                                       vehicle_width, settings.lane_change_confirm, settings.lane_change_min_speed)
@@ -152,9 +154,9 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         s_end, v, path.bends, lambda: coast_decel(v, state.gear, mp, road), decel, bend_coast_loss, coasted_then)
     # braking for a bend, with the next one close and slower than the car now: no throttle for the profile's
     # small rise between them (brake, throttle, brake: two switches for ~0.03 s; Monaco's S-bends)
-    hold = (not bend and braking_then and smoothed and v > COAST_MIN_SPEED
+    hold = (not bend and braking_then and smoothed and v > COAST_MIN_SPEED and hold_rise > 0.0
             and hold_for_bend(s_end, v, path.bends, path.profile, path.s[0], path.node_spacing, HOLD_TIME * v,
-                              HOLD_RISE, v_sumo))
+                              hold_rise, v_sumo))
     if (bend or hold) and v_target > vx:
         curve_limited = True  # slower than SUMO's wish, for a curve ahead
     if curve_limited != limited_then or intent != v_intent_then or bend != coasted_then:
