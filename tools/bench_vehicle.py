@@ -1,7 +1,8 @@
 """Benchmark of the vehicle model: single-vehicle substep cost (floats) and batch throughput (numpy).
 
-One vehicle runs the float kernel generated from the physics (`vehicle/codegen.py`); the
-generic float code it is traced from is timed beside it. Prints figures measured in this one
+One vehicle runs the float kernel generated from the physics (`vehicle/kernels.py`: the C kernel,
+or the Python one with VDM_TRAFFIC_KERNEL=python; the line "kernel:" says which); the generic
+float code it is traced from is timed beside it. Prints figures measured in this one
 run and their ratios (machines are shared and noisy: compare ratios, not absolute numbers
 across runs). The per-substep figures include the per-step setup, spread over the substeps.
 The tire models (linear, fiala, pacejka) are timed on the same chassis in the same run, with
@@ -20,6 +21,12 @@ from vdm_traffic.vehicle.integrate import step_generic, substeps
 from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.params import load_preset, with_overrides
 from vdm_traffic.vehicle.state import Controls, Road, VehicleState, compile_params
+
+
+def kernel_kind() -> str:
+    """Which float kernel the single-vehicle figures time (the Python one carries its source)."""
+    from vdm_traffic.vehicle.kernels import float_kernel
+    return "Python" if hasattr(float_kernel(compile_params(load_preset("midsize-sedan"))), "source") else "C"
 
 
 def best_of(repeat: int, fn) -> float:
@@ -77,7 +84,7 @@ def main() -> None:
                          np.full(n, 3))
     bcontrols = Controls(rng.uniform(0, 1, n), np.zeros(n), rng.uniform(-0.1, 0.1, n))
     t_batch = per_substep(batch, bcontrols, 20)
-    print(f"outer step {args.dt} s = {n_sub} substeps")
+    print(f"outer step {args.dt} s = {n_sub} substeps; kernel: {kernel_kind()}")
     print(f"single vehicle (floats):   {t_single * 1e6:8.2f} us per substep   "
           f"({1 / t_single / 1e6:.3f} M vehicle-substeps/s)")
     print(f"  generic float code:      {t_generic * 1e6:8.2f} us per substep   "
