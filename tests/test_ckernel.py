@@ -291,7 +291,6 @@ def test_cosimulation_rows_are_identical_with_either_kernel(tmp_path, monkeypatc
 def test_the_disk_cache_keeps_the_most_recently_used_kernels(fresh, monkeypatch):
     """Beyond MAX_CACHED files, a new build removes the least recently used (loading renews a file's time)."""
     import importlib.machinery
-    import time
     monkeypatch.setattr(cbuild, "MAX_CACHED", 2)
     monkeypatch.setattr(cbuild, "_MODULES", {})  # nothing loaded in this process: each kernel from this cache
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
@@ -302,12 +301,12 @@ def test_the_disk_cache_keeps_the_most_recently_used_kernels(fresh, monkeypatch)
         kernels.float_kernel(VEHICLES[name])
         (new,) = set(cache.glob("vdm_kernel_*" + suffix)) - set(built)
         built.append(new)
-        time.sleep(0.05)  # distinct time stamps
     first, second = built
+    os.utime(first, (1000.0, 1000.0))  # explicit times (no sleeps: file systems differ in resolution)
+    os.utime(second, (2000.0, 2000.0))
     kernels.clear_caches()
     cbuild._MODULES.clear()
-    kernels.float_kernel(VEHICLES[names[0]])  # loaded from disk: now the most recently used
-    time.sleep(0.05)
+    kernels.float_kernel(VEHICLES[names[0]])  # loaded from disk: its time renewed, now the most recent
     kernels.float_kernel(VEHICLES[names[2]])  # a third build: the least recently used (second) goes
     assert first.is_file() and not second.is_file()
     assert len(list(cache.glob("vdm_kernel_*" + suffix))) == 2
