@@ -129,12 +129,16 @@ def test_hold_for_bend_conditions():
     profile = [14.0] * 10 + [14.6] * 10 + [13.0 - 0.1 * i for i in range(10)] + [12.0] * 10  # nodes 1 m apart
     bends = bend_minima(profile, 0.0, 1.0)
     assert bends[0] == [30.0] and bends[1] == [12.0]
-    assert hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 1.0, 20.0)  # a 0.6 m/s rise: not worth it
-    assert not hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 0.5, 20.0)  # the rise is worth 0.5
-    assert hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 0.5, 14.3)  # but SUMO wants only 14.3
-    assert not hold_for_bend(5.0, 14.0, bends, profile, 0.0, 1.0, 20.0, 1.0, 20.0)  # the bend is beyond the horizon
-    assert not hold_for_bend(5.0, 11.9, bends, profile, 0.0, 1.0, 56.0, 1.0, 20.0)  # it needs no less than now
-    assert not hold_for_bend(31.0, 14.0, bends, profile, 0.0, 1.0, 56.0, 1.0, 20.0)  # past the last bend
+
+    def top(s1, s2):  # the profile's highest node from s1 to s2, written out
+        return max(profile[int(s1):int(s2) + 1])
+
+    assert hold_for_bend(5.0, 14.0, bends, top, 56.0, 1.0, 20.0)  # a 0.6 m/s rise: not worth it
+    assert not hold_for_bend(5.0, 14.0, bends, top, 56.0, 0.5, 20.0)  # the rise is worth 0.5
+    assert hold_for_bend(5.0, 14.0, bends, top, 56.0, 0.5, 14.3)  # but SUMO wants only 14.3
+    assert not hold_for_bend(5.0, 14.0, bends, top, 20.0, 1.0, 20.0)  # the bend is beyond the horizon
+    assert not hold_for_bend(5.0, 11.9, bends, top, 56.0, 1.0, 20.0)  # it needs no less than now
+    assert not hold_for_bend(31.0, 14.0, bends, top, 56.0, 1.0, 20.0)  # past the last bend
 
 
 @pytest.mark.sumo
@@ -157,3 +161,16 @@ def test_no_throttle_between_two_close_bends_when_it_would_buy_little(tmp_path):
     assert _switches(held) == 2 and _switches(free) == 4
     assert np.percentile(np.abs(held["ay"]), 99) <= 4.0 and np.min(held["ax"]) >= -3.0
     assert held_ego["travel_time_s"] - free_ego["travel_time_s"] <= 0.2
+
+
+def test_top_speed_is_the_profiles_highest_node_in_a_range():
+    from vdm_traffic.driver.grid_line import GridLine
+    line = GridLine()
+    line._s0, line._h = 10.0, 2.0  # nodes at 10, 12, ..., 28 m
+    line.profile = [5.0, 6.0, 9.0, 7.0, 4.0, 3.0, 8.0, 2.0, 1.0, 0.5]
+    assert line.top_speed(12.0, 16.0) == 9.0  # nodes 12, 14, 16
+    assert line.top_speed(17.0, 19.0) == 7.0  # from the node at or before 17 to the one at 18
+    assert line.top_speed(-50.0, 11.0) == 5.0  # clamped at the first node
+    assert line.top_speed(23.0, 99.0) == 8.0  # and at the last (nodes 22 to 28)
+    line.profile = None
+    assert line.top_speed(12.0, 16.0) == math.inf

@@ -95,10 +95,10 @@ def coast_for_bend(s: float, v: float, bends: Bends, a_coast_of: Callable[[], fl
     [m/s^2] (called only when a bend is near: it costs a few microseconds); `a_brake`: the profile's
     braking into curves [m/s^2]; `max_loss`: the travel time a coasted bend may cost [s]; `coasting`:
     it coasted for a bend in the last step (then kept while the bend needs COAST_HOLD of it)."""
-    s_bends, v_bends, lowest = bends
-    i = bisect_right(s_bends, s)
-    if i >= len(s_bends) or lowest[i] >= v:
+    i = _next_slower(s, v, bends)
+    if i is None:
         return False
+    s_bends, v_bends, _ = bends
     share = COAST_HOLD if coasting else COAST_START
     floor = COAST_MIN_DECEL * share
     a_coast = None
@@ -118,21 +118,24 @@ def coast_for_bend(s: float, v: float, bends: Bends, a_coast_of: Callable[[], fl
     return False
 
 
-
-def hold_for_bend(s: float, v: float, bends: Bends, profile: list[float], s0: float, h: float, horizon: float,
+def hold_for_bend(s: float, v: float, bends: Bends, top_speed: Callable[[float, float], float], horizon: float,
                   rise: float, ceiling: float) -> bool:
     """Whether the car at arc length s [m] and speed v [m/s] stays off the throttle for the next bend of
-    `bends`: it needs less than v, lies within `horizon` m, and the speed it could reach before it (the
-    speed profile, `profile` with nodes at s0 + i h, and at most `ceiling` [m/s]: SUMO's wish) is less than
-    `rise` m/s above v (speeding up would buy nothing but two pedal switches)."""
-    s_bends, v_bends, lowest = bends
+    `bends`: it needs less than v, lies within `horizon` m, and the speed the car could reach before it
+    (`top_speed(s, s_bend)`: the path's profile, e.g. `GridLine.top_speed`; at most `ceiling` [m/s],
+    SUMO's wish) is less than `rise` m/s above v (speeding up would buy nothing but two pedal switches)."""
+    i = _next_slower(s, v, bends)
+    if i is None:
+        return False
+    s1, v1 = bends[0][i], bends[1][i]
+    if v1 >= v or s1 - s > horizon:
+        return False
+    return ceiling < v + rise or top_speed(s, s1) < v + rise
+
+
+def _next_slower(s: float, v: float, bends: Bends) -> int | None:
+    """Index of the first bend after arc length s [m], None when none of the next BENDS_AHEAD needs
+    less than v [m/s] (one look-up)."""
+    s_bends, _, lowest = bends
     i = bisect_right(s_bends, s)
-    if i >= len(s_bends) or lowest[i] >= v:
-        return False
-    s1 = s_bends[i]
-    if v_bends[i] >= v or s1 - s > horizon:
-        return False
-    if ceiling < v + rise:
-        return True
-    a = int((s - s0) / h)
-    return max(profile[a if a > 0 else 0:int((s1 - s0) / h) + 1]) < v + rise
+    return None if i >= len(s_bends) or lowest[i] >= v else i

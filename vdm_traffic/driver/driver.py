@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from vdm_traffic.driver.bend_coast import HOLD_TIME
 from vdm_traffic.driver.lateral import LateralConstants, LateralGains, lateral_command, lateral_constants
 from vdm_traffic.driver.longitudinal import (SHAPE_MIN_SPEED, GainValues, LongitudinalCommand, LongitudinalGains,
                                              gain_values, longitudinal_command, shaped_demand)
@@ -47,7 +48,7 @@ class DriverConfig(BaseModel):
     curve_speed_high: float = Field(33.3, gt=0, description="speed from which curve_lateral_accel_high holds, m/s")
     curve_decel: float = Field(2.5, gt=0, description="comfortable deceleration to slow down before a curve, m/s^2 (at most the vType's decel)")
     bend_coast_loss: float = Field(0.15, ge=0, description="a bend is coasted into (off the throttle early, no brake) when that costs at most this much travel time against braking into it, s (0: never)")
-    bend_hold_rise: float = Field(1.0, ge=0, description="braking for a bend, the car stays off the throttle for the next bend within 4 s that needs less than its speed when it could speed up by less than this before it, m/s (0: never)")
+    bend_hold_rise: float = Field(1.0, ge=0, description=f"braking for a bend, the car stays off the throttle for the next bend within {HOLD_TIME:g} s that needs less than its speed when it could speed up by less than this before it, m/s (0: never)")
     intent_band: float = Field(0.15, ge=0, description="SUMO's wanted speed dipping less than this below its recent top is dawdle jitter (Krauss sigma: up to sigma accel dt per step), m/s")
     intent_decay: float = Field(0.5, ge=0, description="rate at which the held intention sinks towards SUMO's wish, m/s^2")
     accel_filter_time: float = Field(0.25, ge=0, description="time constant of the low-pass on small acceleration demands, s (0: none)")

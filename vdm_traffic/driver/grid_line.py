@@ -79,6 +79,15 @@ class GridLine:
         values = self.profile
         return math.inf if values is None else self._grid(values, s)
 
+    def top_speed(self, s1: float, s2: float) -> float:
+        """The highest speed the path allows on its nodes from s1 to s2 (m/s; inf without a profile)."""
+        values = self.profile
+        if values is None:
+            return math.inf
+        last = len(values) - 1
+        i, j = int((s1 - self._s0) / self._h), int((s2 - self._s0) / self._h) + 1
+        return max(values[min(max(i, 0), last):min(max(j, 1), last + 1)])
+
     def firm_speed(self, s: float) -> float:
         """The highest speed at s (m/s) from which braking at the planner's firm rate reaches every speed
         the path allows ahead in time (`firm_profile`); inf without one."""

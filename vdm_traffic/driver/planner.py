@@ -155,8 +155,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # braking for a bend, with the next one close and slower than the car now: no throttle for the profile's
     # small rise between them (brake, throttle, brake: two switches for ~0.03 s; Monaco's S-bends)
     hold = (not bend and braking_then and smoothed and v > COAST_MIN_SPEED and hold_rise > 0.0
-            and hold_for_bend(s_end, v, path.bends, path.profile, path.s[0], path.node_spacing, HOLD_TIME * v,
-                              hold_rise, v_sumo))
+            and hold_for_bend(s_end, v, path.bends, path.top_speed, HOLD_TIME * v, hold_rise, v_sumo))
     if (bend or hold) and v_target > vx:
         curve_limited = True  # slower than SUMO's wish, for a curve ahead
     if curve_limited != limited_then or intent != v_intent_then or bend != coasted_then:
