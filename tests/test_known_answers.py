@@ -195,3 +195,33 @@ def test_rev_limited_top_speed():
     res = maneuvers.accel(mp, duration=120.0, dt=0.05)
     v_cap = 6500 * 2 * math.pi / 60 * 0.33 / (1.4 * 4.5)
     assert res.summary["top_speed_reached_mps"] == pytest.approx(v_cap, rel=REL)
+
+
+@pytest.mark.parametrize("vx, vy, r, steer", [(20.0, 0.1, 0.2, 0.05), (8.0, 0.3, 0.5, 0.3), (5.0, 0.5, 0.9, 0.6),
+                                              (15.0, -0.2, -0.3, -0.1), (10.0, 0.0, 0.0, 0.2)])
+def test_the_tires_only_take_energy(sedan_mp, vx, vy, r, steer):
+    """Kinetic energy E = m (v_x^2 + v_y^2) / 2 + I_z r^2 / 2 changes by the longitudinal force's power v_x F_x
+    and the tires' v_x (F_yf (theta_f - sin delta) + F_yr theta_r) = -v_x (C_f (delta - theta_f)(sin delta -
+    theta_f) + C_r theta_r^2) <= 0 (linear tires; the x balance keeps the cornering drag -F_yf sin delta).
+    Without it the front tire drove the car whenever 0 < theta_f < delta."""
+    mp = sedan_mp
+    d, f = derivatives(VehicleState(0.0, 0.0, 0.0, vx, vy, r, 3), Controls(0.0, 0.0, steer), mp)
+    e_rate = mp.mass * (vx * d.vx + vy * d.vy) + mp.inertia_z * r * d.yaw_rate
+    f_x = f.drive - f.brake - f.aero - f.roll - f.grade
+    delta = mp.max_steer * steer
+    theta_f, theta_r = (vy + mp.lf * r) / vx, (vy - mp.lr * r) / vx
+    tire_power = -vx * (mp.c_front * (delta - theta_f) * (math.sin(delta) - theta_f) + mp.c_rear * theta_r ** 2)
+    assert e_rate - vx * f_x == pytest.approx(tire_power, rel=1e-6, abs=1e-6)
+    assert tire_power <= 0.0
+
+
+def test_coasting_through_a_tight_turn_never_gains_speed(sedan_mp):
+    """A junction turn at 3.5 m/s, pedals off, steer held: the speed over ground only falls (engine drag, rolling,
+    air and the tires' cornering drag). The x balance without -F_yf sin(delta) gained ~0.2 m/s^2 here."""
+    from vdm_traffic.vehicle.model import step
+    s = VehicleState(0.0, 0.0, 0.0, 3.5, 0.0, 0.0, 0)
+    speeds = [3.5]
+    for _ in range(30):
+        s, _ = step(s, Controls(0.0, 0.0, 0.4), sedan_mp, Road(), 0.1)
+        speeds.append(math.hypot(s.vx, s.vy))
+    assert np.all(np.diff(speeds) <= 0.0) and s.yaw_rate > 0.25  # turning all along (R < 12 m)

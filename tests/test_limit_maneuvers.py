@@ -47,7 +47,8 @@ def test_ramp_steer_understeer_gradient_is_the_closed_form(name, tires):
 
 def test_ramp_steer_limits():
     """Friction-limited tires saturate at mu g (both axles' caps mu F_z are reached at a_y = mu g on the
-    flat, less the friction used by the drive force); linear tires run to the steering lock."""
+    flat, less the friction used by the drive force); linear tires never saturate: a_y rises far beyond
+    mu g until the front tires' cornering drag F_yf sin(delta) outgrows full throttle and the speed falls."""
     sat = ramp_steer(vehicle(tire_model="saturating"), 20.0).summary
     assert sat["limit"] == "lateral acceleration stopped rising"
     assert sat["max_lateral_acceleration_mps2"] == pytest.approx(0.9 * G, rel=0.01)
@@ -55,8 +56,11 @@ def test_ramp_steer_limits():
     assert low["max_lateral_acceleration_mps2"] == pytest.approx(0.3 * G, rel=0.02)
     assert low["road_wheel_angle_at_max_lateral_deg"] < sat["road_wheel_angle_at_max_lateral_deg"]
     lin = ramp_steer(vehicle(), 20.0, steer_rate_deg=2.0)
-    assert lin.summary["limit"] == "steering lock"
-    assert lin.summary["steer_at_max_lateral"] == pytest.approx(1.0)
+    peak = int(np.argmax(lin.table["ay"]))
+    assert lin.summary["max_lateral_acceleration_mps2"] > 2.0 * 0.9 * G  # no friction limit
+    assert lin.table["throttle"][peak] == 1.0 and lin.table["vx"][peak] < 0.9 * 20.0  # the drive gave out
+    ref = lin.table["f_yf"][peak] * math.sin(lin.table["delta"][peak])  # the cornering drag at the peak, N
+    assert ref > lin.table["f_drive"][peak] - lin.table["f_aero"][peak] - lin.table["f_roll"][peak]
     # right-hand ramp: the mirror image
     right = ramp_steer(vehicle(tire_model="saturating"), 20.0, left=False).summary
     assert right["understeer_gradient_deg_per_g"] == pytest.approx(sat["understeer_gradient_deg_per_g"], rel=1e-6)
@@ -114,7 +118,7 @@ def test_brake_in_turn_linear_tires_against_independent_integration(decel):
     # a row's forces and accelerations are those at the start of the step's last substep (10 ms earlier)
     _, ay_ref = _lateral_reference(mp, tab, t_b, t_b + t_n - DEFAULT_MAX_SUBSTEP, float(tab["delta"][onset]))
     assert s["lateral_acceleration_at_t_n_mps2"] == pytest.approx(ay_ref, rel=0.005)
-    # the brake pedal gives the deceleration asked for at onset (aero and rolling included)
+    # the brake pedal gives the deceleration asked for at onset (aero, rolling and cornering drag included)
     assert s["mean_deceleration_to_t_n_mps2"] == pytest.approx(decel, rel=0.03)
     # quasi-steady closed form (Rajamani 3.15 with the steer held): curvature r / v = delta / (L + K v^2),
     # so an understeering car tightens its line as it slows; lag of the yaw response < 2 %

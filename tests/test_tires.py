@@ -323,14 +323,16 @@ def test_magic_formula_set_checked_for_consistency_too():
 
 
 def test_pulling_away_at_full_lock_delivers_the_drive_force():
-    """From rest at full lock (the kinematic region: slip angles mean nothing), pacejka accelerates as the
-    linear tires do; far outside the fitted range (alpha = 0.6 rad) the combined weight does not reverse F_x."""
-    for tires in ("fiala", "pacejka"):
+    """From rest at full lock (the kinematic region: slip angles mean nothing), fiala and pacejka deliver the
+    drive force: v_x(0.1 s) = (F_drive - F_roll) / m 0.1 s (idle torque, clutch slipping) within 1 %. Linear
+    tires' at-rest force C_f delta (~60 kN, unbounded) leaks through the blend weight (w ~ 0.003 at rest) as a
+    cornering drag w C_f delta sin(delta) / m ~ 0.07 m/s^2: within 5 %. Far outside the fitted range (alpha
+    = 0.6 rad) the combined weight does not reverse F_x."""
+    for tires, rel in (("fiala", 0.01), ("pacejka", 0.01), ("linear", 0.05)):
         mp = compile_params(with_overrides(PACEJKA, {"tire_model": tires}))
-        lin = compile_params(with_overrides(PACEJKA, {"tire_model": "linear"}))
         s = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0)
-        got, want = step(s, Controls(0.5, 0.0, 1.0), mp, Road(), 0.1)[0], step(s, Controls(0.5, 0.0, 1.0), lin,
-                                                                               Road(), 0.1)[0]
-        assert got.vx == pytest.approx(want.vx, rel=0.01) and got.vx > 0.1  # w ~ 0.003 at rest: not exactly 0
+        got, forces = step(s, Controls(0.5, 0.0, 1.0), mp, Road(), 0.1)
+        want = (forces.drive - forces.roll) / mp.mass * 0.1
+        assert got.vx == pytest.approx(want, rel=rel) and got.vx < want  # the cornering drag only slows
     fy, fx, _ = pacejka_axle(-0.6, 3000.0, 8000.0, 1.0, PACEJKA.pacejka.numbers(), FloatOps)
     assert fx >= 0.0

@@ -21,6 +21,7 @@ import numpy as np
 from vdm_traffic.driver.lateral import LateralGains, lateral_command
 from vdm_traffic.errors import InputError
 from vdm_traffic.maneuvers import ManeuverResult, _check_positive, _speed_holder, _start, simulate
+from vdm_traffic.vehicle.inverse import cornering_drag, understeer_gradient, wheel_angle_for_yaw_rate
 from vdm_traffic.vehicle.state import GRAVITY, Controls, ModelParams, Road, VehicleState, without_engine_drag
 
 DEG_PER_G = math.degrees(1.0) * GRAVITY  # rad/(m/s^2) -> deg/g
@@ -133,11 +134,13 @@ def _ramp_summary(tab: dict[str, np.ndarray], mp: ModelParams, speed: float, rat
     }
 
 
-def brake_pedal_for(mp: ModelParams, speed: float, decel: float, road: Road = Road()) -> float:
-    """The brake pedal whose force plus rolling resistance and drag gives `decel` [m/s^2] at `speed`
-    on the flat: u_b = (m a - F_aero - F_roll) / (T_b / r_w), not clipped."""
+def brake_pedal_for(mp: ModelParams, speed: float, decel: float, road: Road = Road(), yaw_rate: float = 0.0) -> float:
+    """The brake pedal whose force plus rolling resistance, drag and the cornering drag of a steady turn at
+    `yaw_rate` [rad/s] gives `decel` [m/s^2] at `speed` on the flat: u_b = (m a - F_aero - F_roll - F_c) /
+    (T_b / r_w) (F_c: `inverse.cornering_drag` at the linear tires' steady steer), not clipped."""
     f_roll = mp.rolling * mp.mass * GRAVITY * math.cos(road.grade)
-    return (mp.mass * decel - mp.aero * speed * speed - f_roll) / mp.brake_force
+    f_turn = cornering_drag(speed, yaw_rate, wheel_angle_for_yaw_rate(speed, yaw_rate, mp, understeer_gradient(mp)), mp)
+    return (mp.mass * decel - mp.aero * speed * speed - f_roll - f_turn) / mp.brake_force
 
 
 def brake_in_turn(mp: ModelParams, radius: float = 100.0, lateral_accel: float = 5.0, decel: float | None = 4.0,
@@ -154,7 +157,7 @@ def brake_in_turn(mp: ModelParams, radius: float = 100.0, lateral_accel: float =
     if brake is None:
         if decel is None or not decel > 0:
             raise InputError(f"--decel must be > 0, got {decel}")
-        brake = brake_pedal_for(mp, v0, decel, road)
+        brake = brake_pedal_for(mp, v0, decel, road, v0 / radius)
         if not 0.0 < brake <= 1.0:
             raise InputError(f"--decel {decel} m/s^2 at {v0:.2f} m/s needs brake pedal {brake:.3f}, outside (0, 1]")
     elif not 0.0 < brake <= 1.0:

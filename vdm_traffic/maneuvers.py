@@ -19,6 +19,7 @@ from vdm_traffic.driver.longitudinal import LongitudinalGains, longitudinal_comm
 from vdm_traffic.vehicle.dynamics import derivatives
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.vehicle.integrate import DEFAULT_MAX_SUBSTEP
+from vdm_traffic.vehicle.inverse import cornering_drag, understeer_gradient, wheel_angle_for_yaw_rate
 from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.state import GRAVITY, Controls, Forces, ModelParams, Road, VehicleState, without_engine_drag
 from vdm_traffic.errors import InputError
@@ -88,10 +89,13 @@ def _crossing_time(t: np.ndarray, y: np.ndarray, level: float, start: int = 0) -
 def _speed_holder(speed: float, mp: ModelParams, road: Road, dt: float) -> Callable[[VehicleState], tuple[float, float]]:
     gains = LongitudinalGains()
     integral = 0.0
+    k_us = understeer_gradient(mp)
 
     def pedals(s: VehicleState) -> tuple[float, float]:
         nonlocal integral
-        cmd = longitudinal_command(s.vx, speed, 0.0, s.gear, integral, dt, mp, road, gains)
+        # feedforward: the turn's cornering drag at the present yaw rate (steady state), the PI the rest
+        drag = cornering_drag(s.vx, s.yaw_rate, wheel_angle_for_yaw_rate(s.vx, s.yaw_rate, mp, k_us), mp)
+        cmd = longitudinal_command(s.vx, speed, drag / mp.mass, s.gear, integral, dt, mp, road, gains)
         integral = cmd.integral
         return cmd.throttle, cmd.brake
 

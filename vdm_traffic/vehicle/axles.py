@@ -96,8 +96,8 @@ def nonlinear_rates(mp: ModelParams, k: Any, xp: Any, linear: Callable, start: t
                 fx_nl = where(is_fiala, fx_nl, fx_p)
             else:
                 fy_f, fy_r, sl_f, sl_r, fx_nl = pf, pr, qf, qr, fx_p
-        dvx, dvy, dr, relax = body_rates(fy_f, fy_r, fx_nl, vx, vy, r, w, rkin_per_v, inv_tau, inv_m, inv_iz, lf, lr,
-                                         bank_acc, xp)
+        dvx, dvy, dr, relax = body_rates(fy_f, fy_r, fx_nl, vx, vy, r, w, rkin_per_v, k.sin_delta, inv_tau, inv_m, inv_iz,
+                                         lf, lr, bank_acc, xp)
         kw = w * inv_vs
         cross = sl_r * lr - sl_f * lf
         j = (kw * (sl_f + sl_r) * neg_inv_m - relax, kw * cross * inv_m - w * vx, kw * cross * inv_iz,

@@ -6,8 +6,12 @@ per axle lumped into axle stiffnesses C_f = 2 C_af, C_r = 2 C_ar:
     F_yf = C_f (delta - theta_f),  F_yr = -C_r theta_r                          (2.23, 2.24)
     m (v_y' + r v_x) = F_yf + F_yr + m g sin(phi)                               (2.21 + bank)
     I_z r' = l_f F_yf - l_r F_yr                                                (2.22)
-Longitudinal: Jazar, *Vehicle Dynamics*, with the design note's eq. 17 corrected:
-    m (v_x' - r v_y) = F_drive - F_brake - F_aero - F_roll - F_grade
+Longitudinal: Jazar, *Vehicle Dynamics*, with the design note's eq. 17 corrected, plus the front
+lateral force's component along the body (the front wheels are steered by delta; the planar
+single-track model's x balance, e.g. Pacejka, *Tire and Vehicle Dynamics*, ch. 1):
+    m (v_x' - r v_y) = F_drive - F_brake - F_aero - F_roll - F_grade - F_yf sin(delta)
+Without that cornering drag the tires drove the car (their power F_yf v_x theta_f > 0 while
+0 < theta_f < delta): coasting through a junction turn it gained ~0.2 m/s^2 (`body.py`).
     F_drive = u_t eta G / r_w T_e(omega_e),  omega_e = max(G v_x / r_w, omega_idle)
     F_brake = u_b T_b / r_w,  F_aero = 0.5 rho A C_d v_x^2,
     F_roll = f_r m g cos(alpha)  (f_r, not mu),  F_grade = m g sin(alpha)
@@ -86,6 +90,7 @@ class StepConstants(NamedTuple):
     cf_delta: Any  # C_f delta, N
     bank_accel: Any  # g sin(phi), m/s^2
     rkin_per_v: Any  # tan(delta) / L: kinematic yaw rate per m/s, 1/m
+    sin_delta: Any  # sin(delta): the front lateral force's share along the body's x axis (its cornering drag)
     kinematic: bool  # the kinematic bicycle (blend weight 0)
     saturating: bool  # some vehicle has friction-limited tires
     grip_front: Any  # mu F_z of the front axle (static load m g cos(alpha) l_r / L), N
@@ -154,6 +159,7 @@ def step_constants(c: Controls, mp: ModelParams, road: Road, xp: Ops, kinematic:
         drag_gain=(1.0 - c.throttle) / (mp.efficiency * mp.wheel_radius), engine_drag=_any(mp.drag_table),
         drag_grip=grip - f_brake, grip=grip, resist=f_brake + f_roll + f_grade,
         cf_delta=mp.c_front * delta, bank_accel=GRAVITY * xp.sin(road.bank), rkin_per_v=xp.tan(delta) / mp.wheelbase,
+        sin_delta=xp.sin(delta),
         kinematic=kinematic, saturating=saturating, grip_front=grip * mp.lr / mp.wheelbase,
         grip_rear=grip * mp.lf / mp.wheelbase, f_brake=f_brake, f_roll=f_roll, f_grade=f_grade, omega_up=omega_up,
         omega_kickdown=omega_kickdown, kickdown=kickdown,
@@ -218,8 +224,8 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops, start: tuple | None =
             f_yf = minimum(maximum(f_yf, -cap_f), cap_f)
             f_yr = minimum(maximum(f_yr, -cap_r), cap_r)
 
-        dvx, dvy, dr, relax = body_rates(f_yf, f_yr, f_x, vx, vy, r, w, rkin_per_v, inv_tau, inv_m, inv_iz, lf, lr,
-                                         bank_acc, xp)
+        dvx, dvy, dr, relax = body_rates(f_yf, f_yr, f_x, vx, vy, r, w, rkin_per_v, k.sin_delta, inv_tau, inv_m, inv_iz,
+                                         lf, lr, bank_acc, xp)
         kw = w * inv_vs
         return Rates(dvx, dvy, dr, -kw * cfr_m - relax, kw * cross_m - w * vx, kw * cross_iz, -kw * rot_iz - relax,
                      next_gear(gear, omega, dvx, w_up, w_kick, p, xp, kickdown), f_drive, f_aero, f_yf, f_yr, omega)

@@ -8,6 +8,7 @@ drag, F_drive = u_t F_max(v, gear) - (1 - u_t) F_drag(v, gear), so u_t = (F + F_
 a force below -F_drag (more than engine braking gives) maps to brake through the full-brake force
 T_b / r_w: brake = (-F - F_drag) / (T_b / r_w). The friction limit is not applied: a demand
 beyond it shows as a control above 1.
+The dynamic bicycle adds the cornering drag of a steady turn, w F_yf sin(delta) (`cornering_drag`).
 Lateral: the road-wheel angle for a yaw rate r at speed v. Kinematic bicycle (r = v tan(delta) / L):
     delta = atan(L r / v);
 the dynamic bicycle adds the steady-state understeer of its linear tires (Rajamani ch. 3,
@@ -40,7 +41,7 @@ class Inverse(NamedTuple):
     brake: float  # >= 0; above 1 when it needs more than full brake
     steer: float  # normalised (delta / max_steer_angle); outside [-1, 1] beyond the steering lock
     wheel_angle: float  # delta, rad
-    force: float  # N, the wheel force needed: m a + F_aero + F_roll + F_grade (< 0: braking)
+    force: float  # N, the wheel force needed: m a + F_aero + F_roll + F_grade (+ cornering drag; < 0: braking)
 
     @property
     def controls(self) -> Controls:
@@ -136,11 +137,23 @@ def wheel_angle_for_yaw_rate(v: float, yaw_rate: float, mp: ModelParams, underst
     return delta + understeer * v * yaw_rate if understeer else delta
 
 
+def cornering_drag(v: float, yaw_rate: float, delta: float, mp: ModelParams) -> float:
+    """The dynamic bicycle's cornering drag [N] in a steady turn at v [m/s], yaw rate [rad/s] and road-wheel
+    angle delta [rad]: w F_yf sin(delta), with the steady front axle force F_yf = m v r l_r / L (the yaw
+    moment balance l_f F_yf = l_r F_yr with m v r = F_yf + F_yr) and w the low-speed blend weight
+    0.5 (tanh((v - v_blend) / w_blend) + 1) of `dynamics.make_rates`."""
+    w = 0.5 * (math.tanh((v - mp.blend_speed) / mp.blend_width) + 1.0)
+    return w * mp.mass * v * yaw_rate * mp.lr / mp.wheelbase * math.sin(delta)
+
+
 def inverse(mp: ModelParams, speed: float, accel: float, yaw_rate: float, road: Road, gear: int,
-            understeer: float = 0.0) -> Inverse:
+            understeer: float = 0.0, dynamic: bool = False) -> Inverse:
     """The controls giving body acceleration `accel` [m/s^2] and yaw rate [rad/s] at `speed` [m/s]
-    in `gear` on `road`; understeer: K [rad/(m/s^2)] of the model's steady state (0: kinematic)."""
-    force = required_force(speed, accel, mp, road)
-    throttle, brake = pedals_for_force(force, speed, gear, mp)
+    in `gear` on `road`; understeer: K [rad/(m/s^2)] of the model's steady state (0: kinematic);
+    dynamic: the force includes the dynamic bicycle's cornering drag (`cornering_drag`)."""
     delta = wheel_angle_for_yaw_rate(speed, yaw_rate, mp, understeer)
+    force = required_force(speed, accel, mp, road)
+    if dynamic:
+        force += cornering_drag(speed, yaw_rate, delta, mp)
+    throttle, brake = pedals_for_force(force, speed, gear, mp)
     return Inverse(throttle, brake, delta / mp.max_steer, delta, force)

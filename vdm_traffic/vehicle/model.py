@@ -113,7 +113,7 @@ class _Bicycle:
                 ) -> Inverse:
         mp = self.params
         gear = gear_for_speed(speed, mp) if gear is None else gear
-        return inverse(mp, speed, accel, yaw_rate, road, gear, self._understeer())
+        return inverse(mp, speed, accel, yaw_rate, road, gear, self._understeer(), not self.kinematic)
 
     def _understeer(self) -> float:
         return 0.0
@@ -122,7 +122,7 @@ class _Bicycle:
 class DynamicBicycle(_Bicycle):
     """The dynamic bicycle (linear, saturating, fiala or pacejka tires, blended to kinematic at low speed);
     its inverse steer is the steady state of the linear tires (cornering_stiffness_*),
-    delta = atan(L r / v) + K v r."""
+    delta = atan(L r / v) + K v r, and its inverse force holds the steady turn's cornering drag."""
 
     kinematic: ClassVar[bool] = False
 
