@@ -219,6 +219,20 @@ def test_quality_measures():
     assert dq.lane_changes(cols) == (3, 1)
 
 
+def test_hard_braking_is_the_pedals_and_the_road_load_not_the_cornering_drag():
+    """hard_brk counts rows with ax < -6 m/s^2 that SUMO did not ask for and whose pedals and road load,
+    (F_drive - F_brake - F_aero - F_roll - F_grade) / m, give < -6 m/s^2 too: a row whose ax passes -6 m/s^2
+    by the tires' cornering drag does not count, nor the brake holding the car at rest."""
+    n, mass = 6, 1500.0
+    cols = {k: np.zeros(n) for k in ("ay", "f_drive", "f_aero", "f_roll", "f_grade", "steer", "lane_change",
+                                     "curve_limited", "throttle", "brake", "rpm")}
+    cols.update(lane=np.array(["e_0"] * n), edge=np.array(["e"] * n))
+    cols.update(t=np.arange(n) * 0.1, vx=np.array([10.0] * 5 + [0.0]), v_desired=np.array([10.0] * 5 + [0.0]),
+                ax=np.array([0.0, -8.0, -8.0, -7.0, 0.0, 0.0]),  # rows 1, 2: -4.5 braked, -3.5 cornering drag
+                f_brake=mass * np.array([0.0, 4.5, 4.5, 7.0, 0.0, 8.0]))  # row 5: the brake holds the car at rest
+    assert dq.quality(cols, 0.1, mass)["hard_brk"] == 1
+
+
 def test_a_curve_drawn_coarsely_has_the_curvature_of_the_road():
     """A 150 m arc drawn with a vertex every 26 m (sagitta 0.57 m, most of the corridor) is driven on
     a line whose curvature stays within 5 % of 1/150 m over the arc's middle half (before the

@@ -12,6 +12,8 @@ present, the real maps of tests/test_shared_scenarios.py, each in both modes thr
               and not within 1 s of full steering lock
   lc_ay       largest |ay| during lane changes, m/s^2
   hard_brk    rows with ax < -6 m/s^2 not asked for by SUMO (its wanted speed asked < 4.5 m/s^2 within 0.3 s)
+              and braked: the pedals and the road load, (F_drive - F_brake - F_aero - F_roll - F_grade) / m,
+              give < -6 m/s^2 too (the tires' cornering drag -F_yf sin(delta) is in ax, not braking)
   jerk_rms    longitudinal jerk RMS (d ax / dt), m/s^3
   pedal/min   throttle <-> brake switches per minute (coasting in between does not reset one)
   rpm         median engine rpm while cruising (|ax| < 0.2, vx > 25 m/s)
@@ -110,7 +112,8 @@ def near_full_lock(c: dict[str, np.ndarray], dt: float, window: float = 1.0) -> 
     return near
 
 
-def quality(c: dict[str, np.ndarray], dt: float) -> dict[str, float]:
+def quality(c: dict[str, np.ndarray], dt: float, mass: float) -> dict[str, float]:
+    """The figures of one ego's trajectory `c` (recorded every dt s; mass: the vehicle's, kg)."""
     t, vx, ax, ay = c["t"], c["vx"], c["ax"], c["ay"]
     minutes = max((t[-1] - t[0]) / 60.0, 1e-9) if len(t) else 1e-9
     q: dict[str, float] = {}
@@ -128,7 +131,8 @@ def quality(c: dict[str, np.ndarray], dt: float) -> dict[str, float]:
     recent = asked.copy()
     for j in range(1, 4):
         recent[j:] = np.maximum(recent[j:], asked[:-j])
-    q["hard_brk"] = int(np.sum((ax < -6.0) & (recent < 4.5)))
+    braked = (c["f_drive"] - c["f_brake"] - c["f_aero"] - c["f_roll"] - c["f_grade"]) / mass  # m/s^2
+    q["hard_brk"] = int(np.sum((ax < -6.0) & (braked < -6.0) & (recent < 4.5)))
     q["jerk_rms"] = float(np.sqrt(np.mean((np.diff(ax) / dt) ** 2))) if len(t) > 1 else float("nan")
     q["pedal/min"] = pedal_switches(c["throttle"], c["brake"]) / minutes
     cruise = (np.abs(ax) < 0.2) & (vx > 25.0)
@@ -151,7 +155,8 @@ def measure(name: str, scenario: Path, work: Path, keep: Path | None, seed: int 
         row = {"scenario": name, "ego": ego, "seed": summaries["dynamic"]["seed"]}
         for mode, s in summaries.items():
             c = trajectory(base / f"{name}-{mode}", ego)
-            q = quality(c, s["step_length"])
+            mass = next(e["vehicle"]["mass"] for e in s["config"]["ego"] if e["id"] == ego)
+            q = quality(c, s["step_length"], mass)
             row.update({f"{k}_{mode[:3]}": v for k, v in q.items()})
         tt_d, tt_k = dyn.get("travel_time_s"), kin.get("travel_time_s")
         if dyn.get("end_reason") == "arrived" and kin.get("end_reason") == "arrived" and tt_d and tt_k:
