@@ -20,9 +20,8 @@ from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
 from vdm_traffic.driver.planner import plan, plan_settings
-from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.driver.sumo_wish import LAND_AHEAD, allowed_speed
-from vdm_traffic.recording import motion_values
+import vdm_traffic.recording as _recording  # noqa: F401 - checks at import the field orders DynamicEgo.row unpacks
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
 from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
@@ -149,7 +148,7 @@ class DynamicEgo(_Agent):
         super().__init__(vid, vehicle, road, dt)
         self.cfg = driver
         # read by every row and push: plain floats (a pydantic field read costs ~440 instructions, a NamedTuple's ~220)
-        self._per_step = (driver.preview_time, self.mp.cog_to_front, self.mp.lr, self.mp.max_steer)
+        self._per_step = (driver.preview_time, (d := self.mp.cog_to_front), self.mp.max_steer, d * d + 2.0 * self.mp.lr * d)
         self.k_us = understeer_gradient(self.mp)
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
@@ -174,7 +173,7 @@ class DynamicEgo(_Agent):
     def after_step(self, sumo: Sumo) -> None:
         """Publish the true speed and acceleration of the step just run: followers react to it."""
         vx = self.state.vx
-        sumo.publish_speed(self.id, vx, self.forces.ax)
+        sumo.publish_speed(self.id, vx, self.forces[8])  # .ax (Forces' order checked at import, in recording)
         self.speed_in_last_step, self.published_speed = self.published_speed, vx
 
     def before_step(self, sumo: Sumo, t: float) -> str | None:
@@ -198,7 +197,8 @@ class DynamicEgo(_Agent):
                                                 wish_strategic=bool(cmd.lane_change))
         lane, leader, gap, leader_speed = r[6], r[13], r[14], r[15]  # (fields by index: checked at import)
         follow_now = sumo.follow_speed(self.id, self.state.vx, gap, leader_speed, leader) if leader else math.nan
-        allowed = allowed_speed(self._allowed, sumo, lane, self.speed_factor, self.max_speed)
+        # allowed_speed's cache read here, its call only for a lane not seen yet (or a cached 0.0: the same value)
+        allowed = self._allowed.get(lane) or allowed_speed(self._allowed, sumo, lane, self.speed_factor, self.max_speed)
         if self.path is not None:  # and on the lane it reaches within LAND_AHEAD: a lower limit after a junction
             ahead = self.path.lane_at(self.memory.s + LAND_AHEAD * self.state.vx)  # (Monaco: 22.8 -> 15.2 m/s)
             if ahead != lane:
@@ -221,19 +221,24 @@ class DynamicEgo(_Agent):
         return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
-        """`_row(sumo, t, motion_values(...), ...)` in one positional build (the fields' orders are checked
-        at import, here and in recording.motion_values): once per ego and step."""
+        """`_row(sumo, t, motion_values(...), ...)` in one positional build, motion_values and cog_curvature
+        (body: its d^2 + 2 l_r d) written out (the fields' orders are checked at import, here and in recording)."""
         path, memory = self.path, self.memory
-        preview_time, d, lr, max_steer = self._per_step
-        state = self.state
+        preview_time, d, max_steer, body = self._per_step
+        x, y, yaw, vx, vy, yaw_rate, gear = self.state
         kappa = math.nan
-        if path is not None:  # what the speed was planned for: the body and the steering's preview
+        if path is not None:  # what the speed was planned for: the body and the steering's preview, at the CoG
             s = memory.s
-            kappa = cog_curvature(path.peak_curvature(s - d, s, s + state.vx * preview_time), d, lr)
-        _, _, z, _, _, _, lane, _, edge, lane_pos, lateral, slope, v_desired, leader, gap, leader_speed, *_ = \
-            self.reading
-        return _new_tuple(TrajectoryRow, (t, self.id, *motion_values(state, self.forces, self.controls, max_steer),
-                                          z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
+            kappa = path.peak_curvature(s - d, s, s + vx * preview_time)
+            room = 1.0 - kappa * kappa * body
+            kappa = kappa * (0.25 if 0.25 > room else room) ** -0.5
+        f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr, rpm, ax, ay = self.forces
+        throttle, brake, steer = self.controls
+        _, _, z, _, _, _, lane, _, edge, lane_pos, lateral, slope, v_desired, leader, gap, leader_speed, _, _, _, _, \
+            _ = self.reading
+        return _new_tuple(TrajectoryRow, (t, self.id, x, y, yaw, vx, vy, yaw_rate, ax, ay, throttle, brake, steer,
+                                          steer * max_steer, gear + 1, rpm, f_drive, f_brake, f_aero, f_roll, f_grade,
+                                          f_yf, f_yr, z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
                                           leader_speed, slope, self.grade, sumo.in_junction(lane),
                                           memory.lane_change is not None, self.curve_limited, kappa, self.v_curve))
 

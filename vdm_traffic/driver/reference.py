@@ -206,15 +206,13 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
     for a, ca in enumerate(coef):
         rx += ca * cx[a:a + m]
         ry += ca * cy[a:a + m]
-        for b in range(a, order + 1):
-            o = b - a
-            g = np.zeros(n - o)
-            g[a:a + m] += ca * coef[b]
-            if o:
-                g *= dots[o]
-                ab[order - o, o:] += g
-            else:
-                ab[order] += g
+    # band o gets, per pair (a, a + o) in the order of a, ca c_(a+o) (n_j . n_(j+o)) on nodes a .. a + m - 1 of its
+    # row: the same products added in the same order as a zero-padded term per pair (adding 0.0 changes nothing)
+    for o in range(order + 1):
+        row = ab[order - o, o:]
+        for a in range(order + 1 - o):
+            p = coef[a] * coef[a + o]
+            row[a:a + m] += p * dots[o][a:a + m] if o else p
     atr_x, atr_y = np.zeros(n), np.zeros(n)
     for a, ca in enumerate(coef):  # D3^T applied to the centreline's third differences
         atr_x[a:a + m] += ca * rx
