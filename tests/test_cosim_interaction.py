@@ -124,7 +124,9 @@ def test_grade_slows_an_underpowered_car_as_the_power_balance_says(tmp_path):
     i0, i1 = idx[:-1][pair], idx[1:][pair]
     vm, g = 0.5 * (c["vx"][i0] + c["vx"][i1]), c["gear"][i0] - 1
     accel = (c["vx"][i1] - c["vx"][i0]) / (c["t"][i1] - c["t"][i0])
-    residual = p.mass * accel - (drive_full(vm, g) - load(vm, c["grade"][i1]))  # grade used over the step
+    # the climb's bends cost the front tires' cornering drag F_yf sin(delta) (the recorded lateral force)
+    turn = 0.5 * (c["f_yf"][i0] * np.sin(c["delta"][i0]) + c["f_yf"][i1] * np.sin(c["delta"][i1]))
+    residual = p.mass * accel - (drive_full(vm, g) - load(vm, c["grade"][i1]) - turn)  # grade used over the step
     assert i0.size > 50
     assert np.max(np.abs(residual)) < 0.05 * p.mass * GRAVITY * 0.06  # (curves add r v_y)
     # ... towards the power-balance speed: decreasing, from above, well below the limit SUMO wants

@@ -139,18 +139,29 @@ def test_hold_for_bend_conditions():
     assert not hold_for_bend(5.0, 14.0, bends, top, 20.0, 1.0, 20.0)  # the bend is beyond the horizon
     assert not hold_for_bend(5.0, 11.9, bends, top, 56.0, 1.0, 20.0)  # it needs no less than now
     assert not hold_for_bend(31.0, 14.0, bends, top, 56.0, 1.0, 20.0)  # past the last bend
+    # at a bend's own speed the bend that counts is the next slower one (in an S-bend, the second)
+    two = [14.0] * 9 + [13.6] + [13.0] * 5 + [13.5] * 10 + [11.0] * 5 + [12.0] * 5
+    s_two = bend_minima(two, 0.0, 1.0)
+    assert s_two[0] == [10.0, 25.0]
+
+    def top_two(s1, s2):
+        return max(two[int(s1):int(s2) + 1])
+
+    assert hold_for_bend(9.0, 13.0, s_two, top_two, 56.0, 1.0, 20.0)  # bend 1 needs 13.0, bend 2 11.0
+    assert not hold_for_bend(9.0, 13.0, s_two, top_two, 10.0, 1.0, 20.0)  # bend 2 beyond the horizon
 
 
 @pytest.mark.sumo
 def test_no_throttle_between_two_close_bends_when_it_would_buy_little(tmp_path):
-    """An S-bend (R 50 m left, 15 m straight, R 30 m right; 22.2 m/s lane): braking into the first, the
+    """An S-bend (R 50 m left, 10 m straight, R 30 m right; 22.2 m/s lane): braking into the first, the
     car could speed up by less than bend_hold_rise before the tighter second; it stays off the throttle
-    (brake, throttle, brake, throttle before: two switches more) for ~0.1 s of travel time."""
+    (brake, throttle, brake, throttle before: two switches more) for ~0.1 s of travel time. (With a 15 m
+    straight the second apex lies 4.2 s ahead when the car reaches the first's speed: beyond HOLD_TIME.)"""
     runs = {}
     for rise in (None, 0.0):
         folder = tmp_path / f"rise{rise}"
         toml = g.s_curve(folder, radius=50.0, degrees=60.0, spacing=5.0, speed=22.22, second_radius=30.0,
-                         straight=15.0)
+                         straight=10.0)
         if rise is not None:
             toml.write_text(toml.read_text() + f"\n[driver]\nbend_hold_rise = {rise}\n")
         summary = run_scenario(toml, folder / "out")

@@ -219,3 +219,15 @@ def test_small_speed_errors_are_closed_over_the_time_constant_from_walking_pace(
     demand = shaped_demand(one_step, 0.1, cfg.speed_time_constant, cfg.accel_filter_band) if shaped else one_step
     # the low-pass from a zero demand before: one step of dt / accel_filter_time
     assert act.memory.accel_ff == pytest.approx(demand * 0.1 / cfg.accel_filter_time, rel=1e-9)
+
+
+def test_the_cornering_drag_is_not_braked_for_again(sedan_mp):
+    """turn_drag [N], the tires' cornering drag, is force the pedals need not give: braking for -3 m/s^2 with
+    300 N of it is the brake for -3 + 300 / m without it (the vehicle model's x balance has both)."""
+    gains = LongitudinalGains(**COSIM_LONGITUDINAL)
+    with_drag = longitudinal_command(15.0, 14.7, -3.0, 3, 0.0, 0.1, sedan_mp, Road(), gains, -3.0, True,
+                                     turn_drag=300.0)
+    shifted = longitudinal_command(15.0, 14.7, -3.0 + 300.0 / sedan_mp.mass, 3, 0.0, 0.1, sedan_mp, Road(), gains,
+                                   -3.0 + 300.0 / sedan_mp.mass, True)
+    plain = longitudinal_command(15.0, 14.7, -3.0, 3, 0.0, 0.1, sedan_mp, Road(), gains, -3.0, True)
+    assert with_drag.brake == pytest.approx(shifted.brake, rel=1e-9) and with_drag.brake < plain.brake

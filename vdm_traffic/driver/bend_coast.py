@@ -121,14 +121,16 @@ def coast_for_bend(s: float, v: float, bends: Bends, a_coast_of: Callable[[], fl
 def hold_for_bend(s: float, v: float, bends: Bends, top_speed: Callable[[float, float], float], horizon: float,
                   rise: float, ceiling: float) -> bool:
     """Whether the car at arc length s [m] and speed v [m/s] stays off the throttle for the next bend of
-    `bends`: it needs less than v, lies within `horizon` m, and the speed the car could reach before it
-    (`top_speed(s, s_bend)`: the path's profile, e.g. `GridLine.top_speed`; at most `ceiling` [m/s],
-    SUMO's wish) is less than `rise` m/s above v (speeding up would buy nothing but two pedal switches)."""
+    `bends` that needs less than v (of the next BENDS_AHEAD): it lies within `horizon` m, and the speed the
+    car could reach before it (`top_speed(s, s_bend)`: the path's profile, e.g. `GridLine.top_speed`; at
+    most `ceiling` [m/s], SUMO's wish) is less than `rise` m/s above v (speeding up would buy nothing but
+    two pedal switches)."""
     i = _next_slower(s, v, bends)
     if i is None:
         return False
-    s1, v1 = bends[0][i], bends[1][i]
-    if v1 >= v or s1 - s > horizon:
+    # the first of the next bends that needs less than v (at a bend's own speed, the one after it)
+    s1 = next(sj for sj, vj in zip(bends[0][i:i + BENDS_AHEAD], bends[1][i:i + BENDS_AHEAD]) if vj < v)
+    if s1 - s > horizon:
         return False
     return ceiling < v + rise or top_speed(s, s1) < v + rise
 

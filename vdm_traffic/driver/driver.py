@@ -20,7 +20,7 @@ from vdm_traffic.driver.longitudinal import (SHAPE_MIN_SPEED, GainValues, Longit
                                              gain_values, longitudinal_command, shaped_demand)
 from vdm_traffic.driver.path import LanePath, Projection
 from vdm_traffic.driver.reference import DrivePath
-from vdm_traffic.vehicle.inverse import PedalMap, pedal_map
+from vdm_traffic.vehicle.inverse import PedalMap, cornering_drag, pedal_map
 from vdm_traffic.vehicle.state import Controls, ModelParams, Road, VehicleState
 
 
@@ -267,8 +267,11 @@ def drive(
     # a rate's target is always a dt ahead: as a speed error the PI adds k_p a dt and a growing integral
     # (the cap's 3.5 and 6.0 m/s^2 became 3.7-3.9 and 6.4)
     v_track = vx if follow_rate and vx > hold_speed else v_target
+    # the tires' cornering drag slows the car too (the steady turn's at this yaw rate and steer): braked for
+    # in full, a bend's braking at the vType's decel came out 0.2-0.3 m/s^2 harder
+    turn = cornering_drag(vx, yaw_rate, steer * mp.max_steer, mp) if yaw_rate else 0.0
     throttle_wanted, brake_wanted, lon_integral, lon_accel, braking = longitudinal_command(
-        vx, v_track, accel, gear, lon_integral, dt, mp, road, lon_gains, accel_before, braking, coast, pedals)
+        vx, v_track, accel, gear, lon_integral, dt, mp, road, lon_gains, accel_before, braking, coast, pedals, turn)
     if delay_line is not None:  # reaction delay: act on the decision of `delay` seconds ago
         delay_line.append(_new_tuple(Controls, (throttle_wanted, brake_wanted, steer_wanted)))
         throttle_wanted, brake_wanted, steer_wanted = delay_line.popleft()

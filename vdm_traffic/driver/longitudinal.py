@@ -116,6 +116,7 @@ def longitudinal_command(
     braking: bool = False,
     no_drive: bool = False,
     pedals: PedalMap | None = None,
+    turn_drag: float = 0.0,
 ) -> LongitudinalCommand:
     """Throttle and brake in [0, 1] to follow v_target [m/s] with feedforward accel_target [m/s^2];
     the commanded acceleration moves from `accel_before` by at most max_jerk * dt.
@@ -131,7 +132,8 @@ def longitudinal_command(
     switch_speed_error of v_target (a driver moves the foot for a speed that is off, not for every
     wobble of the demand). no_drive: a drive force is not applied (coasting instead), a braking
     demand is. pedals: `inverse.pedal_map(mp)` of a caller that drives the same car every period (the
-    same numbers through one float-only call, `inverse.pedal_forces`)."""
+    same numbers through one float-only call, `inverse.pedal_forces`). turn_drag: the tires' cornering drag
+    [N] the wheel force need not give (`inverse.cornering_drag`; the wanted acceleration includes it)."""
     kp, ki, integral_limit, hold_speed, hold_brake, max_jerk, hard_brake, coast_band, pedal_band, switch_error = (
         gains if type(gains) is GainValues else gain_values(gains))
     if v_target <= hold_speed and v <= hold_speed:
@@ -151,6 +153,8 @@ def longitudinal_command(
     else:  # the same three forces, floats only
         force, drag, full = pedal_forces(v, accel, gear, road.grade, pedals)
         mass = pedals.mass
+    if turn_drag:
+        force += turn_drag
     coasting = False
     # wider at low speed (creeping up a queue: SUMO's wish steps by a few tenths; a driver rolls on the brake)
     slow = 1.0 - v / COAST_MIN_SPEED if v < COAST_MIN_SPEED and pedal_band > 0.0 else 0.0  # (none for manoeuvres)
