@@ -10,6 +10,7 @@ import pytest
 from conftest import linear_reference, vehicle
 from vdm_traffic import maneuvers
 from vdm_traffic.vehicle.dynamics import derivatives, lateral_jacobian
+from vdm_traffic.vehicle.model import step
 from vdm_traffic.vehicle.state import GRAVITY, Controls, Road, VehicleState
 
 REL = 0.005
@@ -218,7 +219,6 @@ def test_the_tires_only_take_energy(sedan_mp, vx, vy, r, steer):
 def test_coasting_through_a_tight_turn_never_gains_speed(sedan_mp):
     """A junction turn at 3.5 m/s, pedals off, steer held: the speed over ground only falls (engine drag, rolling,
     air and the tires' cornering drag). The x balance without -F_yf sin(delta) gained ~0.2 m/s^2 here."""
-    from vdm_traffic.vehicle.model import step
     s = VehicleState(0.0, 0.0, 0.0, 3.5, 0.0, 0.0, 0)
     speeds = [3.5]
     for _ in range(30):

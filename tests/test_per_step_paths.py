@@ -5,9 +5,7 @@
 - `sumo_wish.sumo_target` against next_target_speed and wish_bound, `intention` with its settings read once;
 - a centreline path's heading and curvature grids computed on first use, and no `__getattr__` on the path
   classes (it would leave every attribute read of theirs unspecialised in CPython 3.11);
-- the grid readers written out (`GridLine.profile_speeds`, `heading_curvature`, `peak_curvature`) against
-  `_grid`, `DynamicEgo.row` against `_row` with motion_values and cog_curvature, reference.py's numpy
-  shortcuts against numpy's functions, and refine_offsets' banded system against its dense normal equations."""
+- refine_offsets' banded system against the dense normal equations of its objective."""
 
 from __future__ import annotations
 
@@ -150,92 +148,6 @@ def test_libsumo_domains_without_getattr_hook():
     assert v.getSpeedMode is libsumo.vehicle.getSpeedMode and v.setLength is libsumo.vehicle.setLength
     assert v.moveToXY is libsumo._libsumo.vehicle_moveToXY
     assert all(callable(getattr(v, call)) for call in _DIRECT["vehicle"])
-
-
-def _grid_path():
-    """A DrivePath on a curve (s0 5 m, 1 m nodes) with a speed profile and a firm profile."""
-    import numpy as np
-
-    s = np.arange(60.0)
-    x, y = 40.0 * np.sin(s / 40.0), 40.0 * (1.0 - np.cos(s / 40.0)) * np.where(s < 30.0, 1.0, -1.0)
-    path = DrivePath(["l_0"], [0.0], 5.0, 1.0, x, y, np.zeros(60))
-    path.profile = [20.0 - 0.1 * i + (0.3 if i % 7 == 0 else 0.0) for i in range(60)]
-    path.firm_profile = [21.0 - 0.05 * i for i in range(60)]
-    return path
-
-
-S_GRID = [-math.inf, -3.0, 0.0, 5.0, 5.0 + 1e-12, 5.5, 17.25, 33.0, 40.999, 63.0, 64.0, 64.5, 90.0, math.inf]
-
-
-def test_grid_readers_are_the_grid_lookups():
-    """GridLine's written-out readers: `_grid` at each of their arcs, bit for bit (repr: nan equal), on and
-    between nodes, before and past the ends, with and without the profiles; peak_curvature's first-on-ties."""
-    path = _grid_path()
-    grid = path._grid
-    for s1, s2, s3 in itertools.product(S_GRID, repeat=3):
-        assert repr(path.profile_speeds(s1, s2, s3)) == repr(
-            (grid(path.profile, s1), grid(path.profile, s2), grid(path.profile, s3), grid(path.firm_profile, s1)))
-        assert repr(path.heading_curvature(s1, s2)) == repr((grid(path._heading, s1), grid(path._curvature, s2)))
-        kappas = [grid(path._curvature, s) for s in (s1, s2, s3)]
-        peak = kappas[0]
-        for k in kappas[1:]:
-            peak = k if abs(k) > abs(peak) else peak
-        assert repr(path.peak_curvature(s1, s2, s3)) == repr(peak)
-    for call in (lambda: path.profile_speeds(1.0, math.nan, 2.0), lambda: path.heading_curvature(math.nan, 1.0),
-                 lambda: path.peak_curvature(1.0, 2.0, math.nan), lambda: grid(path.profile, math.nan)):
-        with pytest.raises(ValueError):  # as _grid: no grid position for nan
-            call()
-    path._curvature = [0.01, -0.01, 0.01, -0.02, 0.02] * 12  # ties in magnitude: the first stays
-    assert path.peak_curvature(5.0, 6.0, 7.0) == 0.01 and path.peak_curvature(8.0, 9.0, 5.0) == -0.02
-    firm, path.firm_profile = path.firm_profile, None
-    assert path.profile_speeds(17.25, 12.0, 30.0)[3] == math.inf
-    path.profile, path.firm_profile = None, firm
-    assert path.profile_speeds(17.25, 12.0, 30.0) == (math.inf, math.inf, math.inf, grid(firm, 17.25))
-
-
-def test_dynamic_row_is_the_generic_row():
-    """DynamicEgo.row (motion_values and cog_curvature written out) equals _row with the generic functions."""
-    from vdm_traffic.agents import DynamicEgo, RoadConditions
-    from vdm_traffic.driver.speed_profile import cog_curvature
-    from vdm_traffic.recording import motion_values
-    from vdm_traffic.sumo.records import EgoReading
-    from vdm_traffic.vehicle.state import Controls, Forces, VehicleState
-
-    class Net:
-        def in_junction(self, lane: str) -> bool:
-            return lane.startswith(":")
-
-    ego = DynamicEgo("e", load_preset("midsize-sedan"), RoadConditions.of({}, {}, 0.5, 0.35, 0.1), 0.1, DriverConfig())
-    ego.state = VehicleState(3.0, -2.0, 0.3, 17.0, 0.2, 0.05, 3)
-    ego.forces = Forces(*(100.0 * i + 0.5 for i in range(10)))
-    ego.controls, ego.grade, ego.curve_limited, ego.v_curve = Controls(0.3, 0.0, -0.2), 0.01, True, 14.0
-    ego.reading = EgoReading(1.0, 2.0, 0.5, 0.3, math.nan, math.nan, ":j_0", 0, ":j", 12.0, 0.1, 0.01, 16.0, "l",
-                             30.0, 15.0, 0, False, False, 1, 0)
-    d, lr = ego.mp.cog_to_front, ego.mp.lr
-    for path in (None, _grid_path()):
-        for s in (0.0, 20.0, 41.0, 70.0):
-            ego.path, ego.memory = path, DriverMemory(s=s)
-            kappa = (math.nan if path is None else
-                     cog_curvature(path.peak_curvature(s - d, s, s + 17.0 * ego.cfg.preview_time), d, lr))
-            generic = ego._row(Net(), 4.2, motion_values(ego.state, ego.forces, ego.controls, ego.mp.max_steer),
-                               False, True, kappa, 14.0)
-            assert repr(ego.row(Net(), 4.2)) == repr(generic)
-
-
-def test_reference_numpy_shortcuts():
-    """reference._clip and _diff: np.clip's and np.diff's results, bit for bit (signed zeros, nan, ints)."""
-    import numpy as np
-
-    from vdm_traffic.driver.reference import _clip, _diff
-
-    a = np.array([-0.0, 0.0, -1.5, 2.5, math.nan, 0.25, -math.inf, 1e-300, 1.0])
-    lo, hi = np.full(9, -1.0), np.array([0.0, -0.0, 1.0, 2.0, 3.0, 0.1, 1.0, 0.0, 1.0])
-    assert _clip(a, lo, hi).tobytes() == np.clip(a, lo, hi).tobytes()
-    assert _clip(a, 0.0, 1.0).tobytes() == np.clip(a, 0.0, 1.0).tobytes()
-    ints = np.array([-3, 0, 5, 12, 7])
-    assert _clip(ints, 0, 6).tobytes() == np.clip(ints, 0, 6).tobytes() and _clip(ints, 0, 6).dtype == ints.dtype
-    for v in (a, ints, np.array([0, 1, 1, 0], dtype=np.int8)):
-        assert _diff(v).tobytes() == np.diff(v).tobytes() and _diff(v).dtype == np.diff(v).dtype
 
 
 def test_refine_offsets_solves_its_normal_equations():

@@ -14,15 +14,15 @@ SUMO drive and records the same columns, derived where SUMO has no value (the ki
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
 from vdm_traffic.driver.planner import plan, plan_settings
+from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.driver.sumo_wish import LAND_AHEAD, allowed_speed
-import vdm_traffic.recording as _recording  # noqa: F401 - checks at import the field orders DynamicEgo.row unpacks
+from vdm_traffic.recording import motion_values
 from vdm_traffic.vehicle.gearbox import gear_for_speed
 from vdm_traffic.schema import MotionValues, SumoContext, TrajectoryRow
 from vdm_traffic.sumo.adapter import EgoReading, Handover, Sumo, SumoError
@@ -31,9 +31,10 @@ from vdm_traffic.vehicle.backend import FloatOps, clip
 from vdm_traffic.vehicle.dynamics import derivatives, engine_rpm
 from vdm_traffic.vehicle.integrate import substeps
 from vdm_traffic.vehicle.inverse import road_load, understeer_gradient
-from vdm_traffic.vehicle.model import KinematicBicycle, stepper
+from vdm_traffic.vehicle.model import KinematicBicycle, step as vehicle_step, stepper
 from vdm_traffic.vehicle.params import VehicleParams
-from vdm_traffic.vehicle.state import Controls, Forces, ModelParams, Road, VehicleState, compile_params
+from vdm_traffic.vehicle.state import (Controls, Forces, ModelParams, Road, VehicleState, compile_params, stack_fields,
+                                       stack_params, stack_states, unstack_state)
 
 _new_tuple = tuple.__new__  # what a NamedTuple's own __new__ calls, without its Python frame
 ARRIVAL_MARGIN = 0.5  # m before the end of the route's last lane counts as arrived
@@ -44,9 +45,7 @@ if SumoContext._fields != _CONTEXT_ORDER:  # _row builds the context positionall
 if (TrajectoryRow._fields != ("t", "ego", *MotionValues._fields, *_CONTEXT_ORDER)
         or EgoReading._fields[:16] != ("x_front", "y_front", "z", "yaw", "speed", "acceleration", "lane", "lane_index",
                                        "edge", "lane_pos", "lateral_offset", "slope", "v_desired", "leader", "gap",
-                                       "leader_speed")
-        or EgoReading._fields[16:] != ("lane_change_wish", "wish_urgent", "wish_strategic", "route_index", "blocked")
-        ):  # DynamicEgo.row builds the row positionally, before_step unpacks the reading
+                                       "leader_speed")):  # DynamicEgo.row builds the row positionally
     raise ImportError("agents.DynamicEgo.row: the row's or the reading's fields changed; update it")
 
 
@@ -143,58 +142,6 @@ class _Agent:
         return r is not None and r.route_index >= len(self.route) - 1
 
 
-def _before_step(self: "DynamicEgo", sumo: Sumo, t: float) -> str | None:
-    """`DynamicEgo.before_step`: read SUMO, end on arrival, plan the coming step."""
-    try:  # _read(sumo, t, motion=False) inline (once per ego and step)
-        r = self.reading = sumo.read(self.id, 250.0, False)
-    except SumoError:
-        self.reading = None
-        if sumo.exists(self.id):
-            raise
-        return "removed"  # by SUMO or another client, with no event we know of
-    # (fields by index and unpacked: the orders are checked at import)
-    _, _, _, _, _, _, lane, _, edge, _, _, slope, _, leader, gap, leader_speed, _, _, _, route_index, _ = r
-    conditions = self.road_conditions
-    hi, grade = conditions.max_grade, self.grade  # conditions.filtered(grade, slope) inline
-    slope = -hi if slope < -hi else hi if slope > hi else slope
-    grade = self.grade = grade + (slope - grade) * conditions.grade_gain
-    if route_index >= len(self.route) - 1 and _arrives(self, sumo, r):  # (_arrives' first test first)
-        return "arrived"
-    # conditions.road(grade, edge) inline
-    self.road = _new_tuple(Road, (grade, conditions.bank.get(edge, 0.0), conditions.friction.get(edge, 0.0)))
-    cmd = self.command
-    # a commanded change is binding like a route's need (the driver's discretionary hygiene,
-    # e.g. no return to the lane just left within 30 s, is the commander's business then)
-    seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
-                                            wish_strategic=bool(cmd.lane_change))
-    state, path = self.state, self.path
-    vx = state.vx
-    follow_now = sumo.follow_speed(self.id, vx, gap, leader_speed, leader) if leader else math.nan
-    # allowed_speed's cache read here, its call only for a lane not seen yet (or a cached 0.0: the same value)
-    allowed = self._allowed.get(lane) or allowed_speed(self._allowed, sumo, lane, self.speed_factor, self.max_speed)
-    if path is not None:  # and on the lane it reaches within LAND_AHEAD: a lower limit after a junction
-        i = bisect_right(path.lane_starts, self.memory.s + LAND_AHEAD * vx) - 1  # path.lane_at(.) inline
-        ahead = path.lanes[i if i > 0 else 0]  # (Monaco: 22.8 -> 15.2 m/s)
-        if ahead != lane:
-            allowed = min(allowed, allowed_speed(self._allowed, sumo, ahead, self.speed_factor, self.max_speed))
-    path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast = plan(
-        sumo, self.id, self.route, seen, state, self.memory, path, self.cfg, self.mp, t, self.dt,
-        self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
-        (self.follow_then, follow_now), allowed, self._plan_settings, self.leader_then, self.road)
-    self.follow_then, self.leader_then, self.path, self.memory = follow_now, (leader, leader_speed), path, memory
-    self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
-    v_target = v_plan
-    if cmd is not None:
-        # towards a lower cap at the comfortable curve deceleration, not in one step (a step target
-        # makes the jerk-limited speed loop overshoot)
-        v_target = min(v_target, max(cmd.max_speed, vx - self.cfg.curve_decel * self.dt))
-        if cmd.lane_change and memory.lane_change is not None:
-            self.command = cmd._replace(lane_change=0)  # started: once
-    self.v_target = v_target
-    self.follow_rate = rate and v_target == v_plan  # (not under a command's lower cap)
-    return None
-
-
 class DynamicEgo(_Agent):
     """The driver model drives the vehicle model; its pose and speed go to SUMO each step."""
 
@@ -202,7 +149,7 @@ class DynamicEgo(_Agent):
         super().__init__(vid, vehicle, road, dt)
         self.cfg = driver
         # read by every row and push: plain floats (a pydantic field read costs ~440 instructions, a NamedTuple's ~220)
-        self._per_step = (driver.preview_time, (d := self.mp.cog_to_front), self.mp.max_steer, d * d + 2.0 * self.mp.lr * d)
+        self._per_step = (driver.preview_time, self.mp.cog_to_front, self.mp.lr, self.mp.max_steer)
         self.k_us = understeer_gradient(self.mp)
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
@@ -227,30 +174,66 @@ class DynamicEgo(_Agent):
     def after_step(self, sumo: Sumo) -> None:
         """Publish the true speed and acceleration of the step just run: followers react to it."""
         vx = self.state.vx
-        sumo.publish_speed(self.id, vx, self.forces[8])  # .ax (Forces' order checked at import, in recording)
+        sumo.publish_speed(self.id, vx, self.forces.ax)
         self.speed_in_last_step, self.published_speed = self.published_speed, vx
 
-    before_step = _before_step  # (module level: the class stays within the layout bound)
+    def before_step(self, sumo: Sumo, t: float) -> str | None:
+        try:  # _read(sumo, t, motion=False) inline (once per ego and step)
+            r = self.reading = sumo.read(self.id, 250.0, False)
+        except SumoError:
+            self.reading = None
+            if sumo.exists(self.id):
+                raise
+            return "removed"  # by SUMO or another client, with no event we know of
+        conditions = self.road_conditions
+        grade = self.grade = conditions.filtered(self.grade, r.slope)
+        if r.route_index >= len(self.route) - 1 and _arrives(self, sumo, r):  # (_arrives' first test first)
+            return "arrived"
+        edge = r.edge  # conditions.road(grade, edge) inline
+        self.road = _new_tuple(Road, (grade, conditions.bank.get(edge, 0.0), conditions.friction.get(edge, 0.0)))
+        cmd = self.command
+        # a commanded change is binding like a route's need (the driver's discretionary hygiene,
+        # e.g. no return to the lane just left within 30 s, is the commander's business then)
+        seen = r if cmd is None else r._replace(lane_change_wish=cmd.lane_change, wish_urgent=bool(cmd.lane_change),
+                                                wish_strategic=bool(cmd.lane_change))
+        lane, leader, gap, leader_speed = r[6], r[13], r[14], r[15]  # (fields by index: checked at import)
+        follow_now = sumo.follow_speed(self.id, self.state.vx, gap, leader_speed, leader) if leader else math.nan
+        allowed = allowed_speed(self._allowed, sumo, lane, self.speed_factor, self.max_speed)
+        if self.path is not None:  # and on the lane it reaches within LAND_AHEAD: a lower limit after a junction
+            ahead = self.path.lane_at(self.memory.s + LAND_AHEAD * self.state.vx)  # (Monaco: 22.8 -> 15.2 m/s)
+            if ahead != lane:
+                allowed = min(allowed, allowed_speed(self._allowed, sumo, ahead, self.speed_factor, self.max_speed))
+        path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast = plan(
+            sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
+            self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
+            (self.follow_then, follow_now), allowed, self._plan_settings, self.leader_then, self.road)
+        self.follow_then, self.leader_then, self.path, self.memory = follow_now, (leader, leader_speed), path, memory
+        self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
+        v_target = v_plan
+        if cmd is not None:
+            # towards a lower cap at the comfortable curve deceleration, not in one step (a step target
+            # makes the jerk-limited speed loop overshoot)
+            v_target = min(v_target, max(cmd.max_speed, self.state.vx - self.cfg.curve_decel * self.dt))
+            if cmd.lane_change and memory.lane_change is not None:
+                self.command = cmd._replace(lane_change=0)  # started: once
+        self.v_target = v_target
+        self.follow_rate = rate and v_target == v_plan  # (not under a command's lower cap)
+        return None
 
     def row(self, sumo: Sumo, t: float) -> TrajectoryRow:
-        """`_row(sumo, t, motion_values(...), ...)` in one positional build, motion_values and cog_curvature
-        (body: its d^2 + 2 l_r d) written out (the fields' orders are checked at import, here and in recording)."""
+        """`_row(sumo, t, motion_values(...), ...)` in one positional build (the fields' orders are checked
+        at import, here and in recording.motion_values): once per ego and step."""
         path, memory = self.path, self.memory
-        preview_time, d, max_steer, body = self._per_step
-        x, y, yaw, vx, vy, yaw_rate, gear = self.state
+        preview_time, d, lr, max_steer = self._per_step
+        state = self.state
         kappa = math.nan
-        if path is not None:  # what the speed was planned for: the body and the steering's preview, at the CoG
+        if path is not None:  # what the speed was planned for: the body and the steering's preview
             s = memory.s
-            kappa = path.peak_curvature(s - d, s, s + vx * preview_time)
-            room = 1.0 - kappa * kappa * body
-            kappa = kappa * (0.25 if 0.25 > room else room) ** -0.5
-        f_drive, f_brake, f_aero, f_roll, f_grade, f_yf, f_yr, rpm, ax, ay = self.forces
-        throttle, brake, steer = self.controls
-        _, _, z, _, _, _, lane, _, edge, lane_pos, lateral, slope, v_desired, leader, gap, leader_speed, _, _, _, _, \
-            _ = self.reading
-        return _new_tuple(TrajectoryRow, (t, self.id, x, y, yaw, vx, vy, yaw_rate, ax, ay, throttle, brake, steer,
-                                          steer * max_steer, gear + 1, rpm, f_drive, f_brake, f_aero, f_roll, f_grade,
-                                          f_yf, f_yr, z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
+            kappa = cog_curvature(path.peak_curvature(s - d, s, s + state.vx * preview_time), d, lr)
+        _, _, z, _, _, _, lane, _, edge, lane_pos, lateral, slope, v_desired, leader, gap, leader_speed, *_ = \
+            self.reading
+        return _new_tuple(TrajectoryRow, (t, self.id, *motion_values(state, self.forces, self.controls, max_steer),
+                                          z, edge, lane, lane_pos, lateral, v_desired, leader, gap,
                                           leader_speed, slope, self.grade, sumo.in_junction(lane),
                                           memory.lane_change is not None, self.curve_limited, kappa, self.v_curve))
 
@@ -272,18 +255,10 @@ class DynamicEgo(_Agent):
         state, road = self.state, self.road
         self._step_start = (state, self.forces, self.controls, self.memory)  # begin_step inline
         if self.control_steps == 1 and self.external is None:  # the default: decide(t, 0) inline (t + 0 h is t, h dt)
-            controls, self.memory, _ = drive(t, state, self.v_target, self.dt, self.path, self.memory, self.mp, road,
-                                             self.cfg, self.k_us, self.dt, self.delay_line, self.follow_rate,
-                                             self._drive_settings, self.coast)
-            self.controls = controls
-            state, self.forces = self.step_vehicle(state, controls, road)
-            self.state = state
-            x, y, yaw, vx, vy, yaw_rate, _ = state  # push(sumo, t) inline (external is None already)
-            if not math.isfinite(x + y + yaw + vx + vy + yaw_rate):
-                raise SumoError(f"ego {self.id!r}: vehicle state became non-finite at t = {t:.2f} s")
-            d = self._per_step[1]
-            sumo.move(self.id, x + d * math.cos(yaw), y + d * math.sin(yaw), yaw)  # front_from_cog inline
-            return
+            self.controls, self.memory, _ = drive(t, state, self.v_target, self.dt, self.path, self.memory, self.mp,
+                                                  road, self.cfg, self.k_us, self.dt, self.delay_line,
+                                                  self.follow_rate, self._drive_settings, self.coast)
+            self.state, self.forces = self.step_vehicle(state, self.controls, road)
         else:
             for j in range(self.control_steps):
                 self.decide(t, j)
@@ -389,3 +364,32 @@ class SumoDrivenEgo(_Agent):
             f_yf=mp.mass * ay * mp.lr / mp.wheelbase, f_yr=mp.mass * ay * mp.lf / mp.wheelbase)
         return self._row(sumo, t, motion, False, False)
 
+
+def act_batch(agents: list[DynamicEgo], sumo: Sumo, t: float, cache: dict) -> list[tuple[str, Exception]]:
+    """`act` for many dynamic egos with their vehicle models as one numpy batch (the same physics;
+    numpy's per-call cost makes a batch step with stacking cost ~1 ms + 9 us per ego against ~20 us
+    per float-kernel step: the batch wins from about 80 egos). `cache` keeps the stacked parameters.
+    Returns the egos whose pose SUMO refused, with the error."""
+    key = tuple(a.id for a in agents)
+    params = cache.get(key)
+    if params is None:
+        params = cache[key] = stack_params([a.mp for a in agents])
+    first = agents[0]
+    h = first.dt / first.control_steps
+    for a in agents:
+        a.begin_step()
+    for j in range(first.control_steps):
+        for a in agents:
+            a.decide(t, j)
+        states, forces = vehicle_step(stack_states([a.state for a in agents]),
+                                      stack_fields(Controls, [a.controls for a in agents]), params,
+                                      stack_fields(Road, [a.road for a in agents]), h, first.cfg.max_substep)
+        for i, a in enumerate(agents):
+            a.state, a.forces = unstack_state(states, i), Forces(*(float(f[i]) for f in forces))
+    failed = []
+    for a in agents:
+        try:
+            a.push(sumo, t)
+        except SumoError as err:
+            failed.append((a.id, err))
+    return failed

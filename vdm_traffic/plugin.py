@@ -28,8 +28,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Mapping, Union
 
-from vdm_traffic.agents import Command, DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo
-from vdm_traffic.agents_batch import act_batch
+from vdm_traffic.agents import Command, DynamicEgo, EgoSnapshot, EgoStatus, RoadConditions, SumoDrivenEgo, act_batch
 from vdm_traffic.driver.driver import DriverConfig
 from vdm_traffic.errors import one_line
 from vdm_traffic.outputs import write_run_files
@@ -38,7 +37,7 @@ from vdm_traffic.sumo.adapter import StepEvents, StepListener, Sumo, SumoError
 from vdm_traffic.vehicle.params import VehicleParams, load_params, load_preset, names_a_file
 from vdm_traffic.vehicle.state import Controls
 
-BATCH_MIN_EGOS = 80  # dynamic egos from which one numpy batch beats per-ego float kernels (agents_batch.act_batch)
+BATCH_MIN_EGOS = 80  # dynamic egos from which one numpy batch beats per-ego float kernels (agents.act_batch)
 VehicleLike = Union[str, Path, VehicleParams]  # a preset name, a parameter file, or parameters
 
 

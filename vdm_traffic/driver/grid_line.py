@@ -3,120 +3,14 @@
 Node i sits at s_i = s_0 + i h; a value between nodes is interpolated linearly, and beyond the
 ends it is the end value. The lookups run several times per ego and SUMO step (the planner's
 speed profile, the driver's heading and curvature, the row's curvature; about nine per ego-step):
-all are the one interpolation `_grid`, without builtin min/max calls (a conditional is ~5x cheaper
-in CPython 3.11). The three per-step readers of several values (`profile_speeds`, `heading_curvature`,
-`peak_curvature`: nine lookups per ego-step) write it out, the same operations in the same order (a
-Python call each cost ~80 ns warm, more with the caches cold after SUMO's step), and share a lookup's
-grid position where two arrays are read at the same s.
+all go through the one interpolation `_grid`, without builtin min/max calls (a conditional is ~5x
+cheaper in CPython 3.11). Writing each out in its method saved ~80 ns per lookup, under 1 % of an
+ego-step: not worth four copies of it.
 """
 
 from __future__ import annotations
 
 import math
-
-
-def _heading_curvature(self: "GridLine", s: float, s_curve: float) -> tuple[float, float]:
-    """(heading at s, curvature at s_curve): the driver's two lookups per control period in one call
-    (`_grid` written out twice)."""
-    s0, h, values = self._s0, self._h, self._heading
-    last = len(values) - 1
-    g = (s - s0) / h
-    if g <= 0.0:
-        heading = values[0]
-    elif g >= last:
-        heading = values[last]
-    else:
-        i = int(g)
-        heading = values[i] + (g - i) * (values[i + 1] - values[i])
-    values = self._curvature
-    last = len(values) - 1
-    g = (s_curve - s0) / h
-    if g <= 0.0:
-        return heading, values[0]
-    if g >= last:
-        return heading, values[last]
-    i = int(g)
-    return heading, values[i] + (g - i) * (values[i + 1] - values[i])
-
-
-
-def _peak_curvature(self: "GridLine", s1: float, s2: float, s3: float) -> float:
-    """Of the curvatures at s1, s2, s3 the largest in magnitude (the first on ties), 1/m (`_grid`
-    written out three times)."""
-    s0, h, values = self._s0, self._h, self._curvature
-    last = len(values) - 1
-    g = (s1 - s0) / h
-    if g <= 0.0:
-        kappa = values[0]
-    elif g >= last:
-        kappa = values[last]
-    else:
-        i = int(g)
-        kappa = values[i] + (g - i) * (values[i + 1] - values[i])
-    g = (s2 - s0) / h
-    if g <= 0.0:
-        k = values[0]
-    elif g >= last:
-        k = values[last]
-    else:
-        i = int(g)
-        k = values[i] + (g - i) * (values[i + 1] - values[i])
-    if abs(k) > abs(kappa):
-        kappa = k
-    g = (s3 - s0) / h
-    if g <= 0.0:
-        k = values[0]
-    elif g >= last:
-        k = values[last]
-    else:
-        i = int(g)
-        k = values[i] + (g - i) * (values[i + 1] - values[i])
-    return k if abs(k) > abs(kappa) else kappa
-
-
-
-def _profile_speeds(self: "GridLine", s: float, s_body: float, s_lead: float) -> tuple[float, float, float, float]:
-    """speed(s), speed(s_body), speed(s_lead), firm_speed(s): the planner's four reads per step in one call
-    (`_grid` written out; the profile and the firm profile read at s share the grid position)."""
-    values, firm = self.profile, self.firm_profile
-    if values is None:
-        return math.inf, math.inf, math.inf, math.inf if firm is None else self._grid(firm, s)
-    s0, h = self._s0, self._h
-    last = len(values) - 1
-    g = (s - s0) / h
-    if g <= 0.0:
-        v_s = values[0]
-    elif g >= last:
-        v_s = values[last]
-    else:
-        i = int(g)
-        v_s = values[i] + (g - i) * (values[i + 1] - values[i])
-    if firm is None:
-        v_firm = math.inf
-    else:
-        last_firm = len(firm) - 1
-        if g <= 0.0:
-            v_firm = firm[0]
-        elif g >= last_firm:
-            v_firm = firm[last_firm]
-        else:
-            i = int(g)
-            v_firm = firm[i] + (g - i) * (firm[i + 1] - firm[i])
-    g = (s_body - s0) / h
-    if g <= 0.0:
-        v_body = values[0]
-    elif g >= last:
-        v_body = values[last]
-    else:
-        i = int(g)
-        v_body = values[i] + (g - i) * (values[i + 1] - values[i])
-    g = (s_lead - s0) / h
-    if g <= 0.0:
-        return v_s, v_body, values[0], v_firm
-    if g >= last:
-        return v_s, v_body, values[last], v_firm
-    i = int(g)
-    return v_s, v_body, values[i] + (g - i) * (values[i + 1] - values[i]), v_firm
 
 
 class GridLine:
@@ -160,10 +54,19 @@ class GridLine:
         """Curvature of the line at s [1/m, + = left turn]."""
         return self._grid(self._curvature, s)
 
-    # the per-step readers, written out at module level (the class stays within the layout bound)
-    heading_curvature = _heading_curvature
-    peak_curvature = _peak_curvature
-    profile_speeds = _profile_speeds
+    def heading_curvature(self, s: float, s_curve: float) -> tuple[float, float]:
+        """(heading at s, curvature at s_curve): the driver's two lookups per control period in one call."""
+        return self._grid(self._heading, s), self._grid(self._curvature, s_curve)
+
+    def peak_curvature(self, s1: float, s2: float, s3: float) -> float:
+        """Of the curvatures at s1, s2, s3 the largest in magnitude (the first on ties), 1/m."""
+        grid, values = self._grid, self._curvature
+        kappa = grid(values, s1)
+        k = grid(values, s2)
+        if abs(k) > abs(kappa):
+            kappa = k
+        k = grid(values, s3)
+        return k if abs(k) > abs(kappa) else kappa
 
     def offset_at(self, s: float) -> float:
         """Offset of the line from the centreline at s, m."""
@@ -190,6 +93,13 @@ class GridLine:
         the path allows ahead in time (`firm_profile`); inf without one."""
         values = self.firm_profile
         return math.inf if values is None else self._grid(values, s)
+
+    def profile_speeds(self, s: float, s_body: float, s_lead: float) -> tuple[float, float, float, float]:
+        """speed(s), speed(s_body), speed(s_lead), firm_speed(s): the planner's four reads per step in one call."""
+        values, firm, grid = self.profile, self.firm_profile, self._grid
+        if values is None:
+            return math.inf, math.inf, math.inf, math.inf if firm is None else grid(firm, s)
+        return grid(values, s), grid(values, s_body), grid(values, s_lead), math.inf if firm is None else grid(firm, s)
 
     def speed_cap(self, s: float, lateral_accel: float, decel: float) -> float:  # the old constant-a_y cap
         return self.speed(s)

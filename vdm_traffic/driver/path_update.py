@@ -52,13 +52,6 @@ class PlanNetwork(Protocol):
     def best_lanes(self, veh: str) -> dict: ...
 
 
-if (EgoReading._fields[6:9] != ("lane", "lane_index", "edge") or len(EgoReading._fields) != 21
-        or EgoReading._fields[16:] != ("lane_change_wish", "wish_urgent", "wish_strategic", "route_index", "blocked")
-        or DriverMemory._fields[5:11] != ("hint", "s", "lane_change", "last_lane_change_end", "wish", "wish_since")
-        or len(DriverMemory._fields) != 19):  # update_path unpacks them positionally
-    raise ImportError("path_update.update_path: EgoReading or DriverMemory changed its fields; update update_path")
-
-
 def held_at_end(net: PlanNetwork, r: EgoReading) -> bool:
     """SUMO holds the car at its lane's end (a lane that ends on its route: it waits for a change)."""
     return bool(r.lane) and net.lane_length(r.lane) - r.lane_pos < CREEP_END
@@ -68,22 +61,17 @@ def update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReadi
                  memory: DriverMemory, path: LanePath | None, cfg: DriverConfig, mp: ModelParams,
                  t: float, decel: float, width: float, confirm: float, min_speed: float
                  ) -> tuple[LanePath, DriverMemory, bool]:
-    # the fields read below at once (a NamedTuple field read costs ~220 instructions, an unpacking ~10 per field;
-    # the orders are checked at import); memory's copies below update the locals they change
-    vx = state.vx
-    v = vx if vx > 0.0 else 0.0
-    need = v * v / (2.0 * decel) + LOOKAHEAD_TIME * v + LOOKAHEAD_EXTRA  # lookahead(v, decel) inline
-    ahead = need + v * PATH_AHEAD_TIME
-    ahead = PATH_AHEAD_MIN if PATH_AHEAD_MIN > ahead else ahead  # max(ahead, PATH_AHEAD_MIN) inline
-    _, _, _, _, _, hint, s, lc, last_lc_end, wish_then, wish_since, _, _, _, _, _, _, _, _ = memory
-    _, _, _, _, _, _, lane, lane_index, edge, _, _, _, _, _, _, _, wish, urgent, strategic, _, blocked = r
-    if lc is not None and s >= lc.start_s + lc.length:  # lc.done(s) inline
+    v = state.vx
+    v = v if v > 0.0 else 0.0
+    need = lookahead(v, decel)
+    ahead = max(need + v * PATH_AHEAD_TIME, PATH_AHEAD_MIN)
+    lc = memory.lane_change
+    if lc is not None and lc.done(memory.s):
         memory = memory._replace(lane_change=None, last_lane_change_end=t)
-        lc, last_lc_end = None, t
-    elif (lc is not None and lane and blocked & (1 if lc.initial_offset < 0.0 else 2)
-          and lane != path.lane_at(s) and not held_at_end(net, r)
-          and not (blocked & (4 if lc.initial_offset < 0.0 else 8)
-                   and s - lc.start_s >= LC_COMMITTED * lc.length)):
+    elif (lc is not None and r.lane and r.blocked & (1 if lc.initial_offset < 0.0 else 2)
+          and r.lane != path.lane_at(memory.s) and not held_at_end(net, r)
+          and not (r.blocked & (4 if lc.initial_offset < 0.0 else 8)
+                   and memory.s - lc.start_s >= LC_COMMITTED * lc.length)):
         # SUMO still has the ego on the lane it leaves and a change now would be blocked (a car
         # alongside, no gap; SUMO changes lanes only into a gap): back to the lane it leaves, the
         # same way (SUMO asks again when there is a gap, after the cooldown). Not where SUMO holds
@@ -96,34 +84,35 @@ def update_path(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReadi
         path, memory = _change_to(net, ego_id, route, r, r.lane, None, path, memory, _front(state, mp), cfg, mp,
                                   decel, width, v, ahead)
         return path, memory._replace(last_lane_change_end=t), True
+    lane = r.lane
     on_normal_lane = bool(lane) and not lane.startswith(":")
-    if wish != wish_then:
+    wish = r.lane_change_wish
+    if wish != memory.wish:
         memory = memory._replace(wish=wish, wish_since=t)
-        wish_since = t
     fresh = False
-    if lc is None:
-        target = lane_index + wish
+    if memory.lane_change is None:
+        target = r.lane_index + wish
         # (read only for a wish: without one the test below fails on `wish` first)
-        confirmed = wish and (urgent or t - wish_since >= confirm)
-        moving = wish and (strategic or vx >= min_speed)
+        confirmed = wish and (r.wish_urgent or t - memory.wish_since >= confirm)
+        moving = wish and (r.wish_strategic or state.vx >= min_speed)
         if (wish and confirmed and moving and on_normal_lane
-                and t - last_lc_end >= cfg.lane_change_cooldown
-                and 0 <= target < net.edge_lane_count(edge)):
+                and t - memory.last_lane_change_end >= cfg.lane_change_cooldown
+                and 0 <= target < net.edge_lane_count(r.edge)):
             best = net.best_lanes(ego_id)
-            target_lane = f"{edge}_{target}"
-            if strategic or (keeps_route(best, lane, target_lane, ahead)
-                             and discretionary_ok(memory, cfg, target_lane, t, path, v)):
+            target_lane = f"{r.edge}_{target}"
+            if r.wish_strategic or (keeps_route(best, r.lane, target_lane, ahead)
+                                    and discretionary_ok(memory, cfg, target_lane, t, path, v)):
                 path, memory = _change_to(net, ego_id, route, r, target_lane, best.get(target_lane), path, memory,
                                           _front(state, mp), cfg, mp, decel, width, v, ahead)
-                memory, fresh = memory._replace(lc_from=lane, lc_started=t), True
-        elif path is None or (on_normal_lane and edge not in path.edges):  # (edge: its lane's edge, as read)
+                memory, fresh = memory._replace(lc_from=r.lane, lc_started=t), True
+        elif path is None or (on_normal_lane and r.edge not in path.edges):  # (r.edge: its lane's edge, as read)
             # a new edge the path does not cover (a neighbour lane of a covered edge is only a deviation)
             raw = path_from(net, ego_id, route, r.lane, r.route_index, ahead + max(r.lane_pos, 0.0))
             front = _front(state, mp)
             path = reference_path(net, raw, front, "here", cfg, decel, width, v, **_body(mp))
             memory, fresh = _on(path, front, memory, max(r.lane_pos, 0.0)), True
-    if not fresh and path is not None and hint is not None:  # (memory.hint, memory.s: unchanged when not fresh)
-        remaining = path.length - s
+    if not fresh and path is not None and memory.hint is not None:
+        remaining = path.length - memory.s
         if remaining < need and net.lane_edge(path.lanes[-1]) != route[-1]:
             # from the lane PATH_BEHIND back on the old path: the line the ego drives now (a junction's
             # turn spread beyond it) stays in the new one, not only the lanes ahead of it

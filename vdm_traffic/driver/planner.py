@@ -94,11 +94,11 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     the leader's id and speed [m/s] at the last step (a braking leader is not sped up to). `road`: the
     grade the car is on (for its coasting deceleration into a bend, `bend_coast`)."""
     settings = plan_settings(cfg, mp) if settings is None else settings
-    (curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, confirm, min_speed, bend_coast_loss, intent_of,
-     hold_rise) = settings
-    decel = cf_decel if cf_decel < curve_decel else curve_decel  # min(curve_decel, cf_decel) inline
+    curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss, intent_of, hold_rise = \
+        settings
+    decel = min(curve_decel, cf_decel)
     path, memory, fresh = update_path(net, ego_id, route, reading, state, memory, path, cfg, mp, t, decel,
-                                      vehicle_width, confirm, min_speed)
+                                      vehicle_width, settings.lane_change_confirm, settings.lane_change_min_speed)
     # the fields read below at once (a NamedTuple field read costs ~220 instructions, an unpacking ~10 per
     # field); the copy of memory made further down changes only v_intent, curve_limited and bend_coast
     vx = state.vx
@@ -138,7 +138,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     # just before a corner): as hard as the vType's decel allows, until firm braking will do
     late = vx > v_firm if smoothed else False
     firm = cf_decel if late else CURVE_BRAKE_MAX * decel
-    floor = vx - (firm if firm < cf_decel else cf_decel) * dt  # min(cf_decel, firm) inline
+    floor = vx - min(cf_decel, firm) * dt
     capped = v_curve < floor
     if capped:
         v_curve = floor

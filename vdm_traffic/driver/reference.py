@@ -42,11 +42,6 @@ from scipy.linalg import LinAlgError, get_lapack_funcs
 # wrappers, ~0.2 ms per call)
 _PBSV, = get_lapack_funcs(("pbsv",), (np.zeros((4, 1)), np.zeros(1)))
 
-try:  # the clip ufunc np.clip calls for two bounds (without its Python wrappers, ~5 us a call)
-    from numpy._core.umath import clip as _clip
-except ImportError:  # numpy < 2
-    from numpy.core.umath import clip as _clip
-
 from vdm_traffic.driver.grid_line import GridLine
 from vdm_traffic.driver.path import LanePath, unwrap
 
@@ -58,11 +53,6 @@ RAMP = 0.2  # the second (ramp) kernel, as a share of the first: curvature rises
 MARGIN = 0.05  # m kept from the corridor's edge after the final clip
 ARC_CHORDS = (30.0, 45.0)  # m: chords up to the first are taken as arcs of the road, from the second on as drawn
 REFINE_CUTOFF = 40.0  # m: the smoothing spline over the kernel line removes ripples shorter than this
-
-
-def _diff(a: np.ndarray) -> np.ndarray:
-    """np.diff(a) of a 1-d array: the same subtraction, without its generic-axis handling."""
-    return a[1:] - a[:-1]
 
 
 def _moving_average(v: np.ndarray, width: int) -> np.ndarray:
@@ -144,7 +134,7 @@ def smooth_offsets(cx: np.ndarray, cy: np.ndarray, lo: np.ndarray, hi: np.ndarra
     KERNELS (none longer than `longest`) whose line stays within lo <= d <= hi (from node i_car on,
     where the line starts from d_car)."""
     n = len(cx)
-    psi = unwrap(np.arctan2(_diff(cy), _diff(cx)))  # per segment
+    psi = unwrap(np.arctan2(np.diff(cy), np.diff(cx)))  # per segment
     if n < 3:
         return np.full(n, d_car), psi
     levels = _Levels(psi, h)
@@ -186,10 +176,10 @@ def smooth_offsets(cx: np.ndarray, cy: np.ndarray, lo: np.ndarray, hi: np.ndarra
     d = np.concatenate([[0.0], np.cumsum((head - psi) * h)])
     d -= _median(d[i_car:])
     # from the offset the ego drives now back onto the free line, smoothly (smoothstep over `blend` m)
-    u = _clip((np.arange(n) - i_car) * h / max(blend, h), 0.0, 1.0)
+    u = np.clip((np.arange(n) - i_car) * h / max(blend, h), 0.0, 1.0)
     w = 1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
     d = d + (d_car - d[i_car]) * w
-    return _clip(d, lo, hi), head
+    return np.clip(d, lo, hi), head
 
 
 def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d0: np.ndarray, lo: np.ndarray,
@@ -246,11 +236,11 @@ def refine_offsets(cx: np.ndarray, cy: np.ndarray, normal_heading: np.ndarray, d
             break
         # per run of nodes outside, the one farthest out is held at the edge (holding the whole run
         # at the edge would copy the centreline's corners into the line)
-        edges = np.flatnonzero(_diff(np.concatenate([[0], out.astype(np.int8), [0]])))
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], out.astype(np.int8), [0]])))
         for a, b in zip(edges[::2], edges[1::2]):
             j = a + int(np.argmax(excess[a:b]))
             w[j], target[j] = fixed, hi[j] if d[j] > hi[j] else lo[j]
-    return _clip(d, lo, hi)
+    return np.clip(d, lo, hi)
 
 
 class DrivePath(GridLine, LanePath):
@@ -305,7 +295,7 @@ def drive_path(raw: LanePath, corridor: Sequence[float], s_from: float = 0.0, s_
     s_nodes, cx, cy = resample(raw, s_from, h)
     h = float(s_nodes[1] - s_nodes[0])
     starts = np.asarray(raw.lane_starts)
-    lane_idx = _clip(np.searchsorted(starts, s_nodes, side="right") - 1, 0, len(starts) - 1)
+    lane_idx = np.clip(np.searchsorted(starts, s_nodes, side="right") - 1, 0, len(starts) - 1)
     bound = np.maximum(np.asarray(corridor, float)[lane_idx] - MARGIN, 0.0)
     i_car = int(round(((s_from if s_car is None else s_car) - s_from) / h))
     # the line is found about the drawing's arcs (q from the chords, along their normals); the
@@ -339,18 +329,18 @@ def drawn_arcs(raw: LanePath, s_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarr
     a polyline corner between straights stays a corner, cut by the kernels as before. The arcs turn
     by at most each vertex's turn (asin(kappa L / 2) at either end of a chord of that circle)."""
     x, y, s = np.asarray(raw.xs), np.asarray(raw.ys), np.asarray(raw.s)
-    seg = _clip(np.searchsorted(s, s_nodes, side="right") - 1, 0, len(s) - 2)
-    heading = np.arctan2(_diff(y), _diff(x))
+    seg = np.clip(np.searchsorted(s, s_nodes, side="right") - 1, 0, len(s) - 2)
+    heading = np.arctan2(np.diff(y), np.diff(x))
     zero = np.zeros(len(s_nodes))
     if len(s) < 4:
         return zero, heading[seg]
-    sin_turn = np.concatenate([[0.0], np.sin(_diff(heading)), [0.0]])  # per vertex (none at the ends)
+    sin_turn = np.concatenate([[0.0], np.sin(np.diff(heading)), [0.0]])  # per vertex (none at the ends)
     span = np.maximum(np.hypot(x[2:] - x[:-2], y[2:] - y[:-2]), 1e-9)
     kv = 2.0 * sin_turn / np.concatenate([[1.0], span, [1.0]])  # per vertex, 1/m
     same = kv[:-1] * kv[1:] > 0.0  # per chord: both ends turn the same way
     if not same.any():
         return zero, heading[seg]
-    chord = _diff(s)
+    chord = np.diff(s)
     inner = np.concatenate([[False], same[:-1] & same[1:], [False]])  # per vertex: inside a curve
     edge = np.concatenate([[False], same[:-1] ^ same[1:], [False]])  # a curve's first or last vertex
     # at a curve's first (last) vertex the straight before (after) turns nothing: the chord next to it
@@ -362,7 +352,7 @@ def drawn_arcs(raw: LanePath, s_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarr
     k_seg = np.minimum(np.where(same, np.minimum(k_a, k_b), 0.0), 1.999 / chord)  # (chord < diameter)
     # chords longer than ARC_CHORDS[0] fade back to the drawing (at ARC_CHORDS[1] and beyond: a shape
     # the kernels and the spline resolve, with a sagitta of metres)
-    u = _clip((ARC_CHORDS[1] - chord) / (ARC_CHORDS[1] - ARC_CHORDS[0]), 0.0, 1.0)
+    u = np.clip((ARC_CHORDS[1] - chord) / (ARC_CHORDS[1] - ARC_CHORDS[0]), 0.0, 1.0)
     fade = -np.sign(kv[:-1]) * u * u * (3.0 - 2.0 * u)
     k, half = k_seg[seg], 0.5 * chord[seg]
     a = s_nodes - s[seg] - half
@@ -377,7 +367,7 @@ def _continued(previous: DrivePath, s_old: np.ndarray, new: tuple[np.ndarray, ..
     the new ones with a smoothstep over blend_nodes nodes; the previous values are taken at the same
     centreline arc length s_old (where the previous path covers it)."""
     s_prev = np.asarray(previous.s)
-    u = _clip((np.arange(len(s_old)) - i_car) / max(blend_nodes, 1.0), 0.0, 1.0)
+    u = np.clip((np.arange(len(s_old)) - i_car) / max(blend_nodes, 1.0), 0.0, 1.0)
     w = 1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
     w[(s_old < s_prev[0]) | (s_old > s_prev[-1])] = 0.0
     old = (previous.xs, previous.ys, previous.offsets)
