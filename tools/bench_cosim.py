@@ -1,7 +1,10 @@
 """Benchmark of the co-simulation on the shipped highway scenario (>= 150 vehicles, dt 0.1 s, recording on).
 
 Prints, measured in this one invocation (shared, noisy machines: read the ratios):
-- wall time of a run with one dynamic ego / the same run in kinematic mode (target <= 1.10);
+- wall time of a run with one dynamic ego / the same run in kinematic mode (target <= 1.10): the best
+  of n runs per mode, and the median of the n interleaved pairs' ratios; the same again with the run's
+  one-off import of pandas (pyarrow's first array from a Python list imports it, ~0.17 s, ~30 % of the
+  kinematic run) done before the timed part, which leaves the per-step cost;
 - the per-ego cost per SUMO step with 1 and with 20 dynamic egos (inserted on the mainline);
 - where one dynamic ego's step goes (read, plan, drive + integrate, move, publish, record);
 - the plug-in in a user's own loop through libsumo and through the socket traci client: the
@@ -14,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -28,6 +32,9 @@ from pathlib import Path
 from vdm_traffic.scenario import load_scenario
 from vdm_traffic.simulation import Simulation
 scn = load_scenario(sys.argv[1], duration=float(sys.argv[2]), mode=sys.argv[3])
+if sys.argv[5:] == ["warm"]:
+    import pyarrow
+    pyarrow.array([0.0])  # its first array from a list imports pandas: here, not in the timed part
 t0, c0 = time.perf_counter(), time.process_time()
 res = Simulation(scn, Path(sys.argv[4])).run()
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -126,10 +133,31 @@ def user_loop(until: float, repeat: int) -> None:
               f"{walls[True]:.2f} s ({ego_steps} ego-steps): {extra:.0f} us per ego-step")
 
 
-def run(scenario: Path, duration: float, mode: str) -> dict:
+def ratio(duration: float, repeat: int, warm: bool) -> None:
+    """The dynamic/kinematic wall-time ratio of the highway run with one ego (see the module doc)."""
+    walls: dict[str, list[float]] = {"kinematic": [], "dynamic": []}
+    cpu: dict[str, list[float]] = {"kinematic": [], "dynamic": []}
+    steps: dict[str, int] = {}
+    for _ in range(repeat):  # interleaved: the machine is shared
+        for mode in ("kinematic", "dynamic"):
+            r = run(SCENARIO, duration, mode, warm)
+            walls[mode].append(r["wall"])
+            cpu[mode].append(r["cpu"])
+            steps[mode] = r["steps"]
+    pairs = sorted(d / k for d, k in zip(walls["dynamic"], walls["kinematic"]))
+    best = {mode: min(w) for mode, w in walls.items()}
+    what = "pandas imported before the timed part" if warm else "one ego"
+    print(f"highway_merge, {duration:.0f} s simulated, {what}: kinematic {best['kinematic']:.2f} s "
+          f"({steps['kinematic']} steps), dynamic {best['dynamic']:.2f} s ({steps['dynamic']} steps), "
+          f"ratio dynamic/kinematic = {best['dynamic'] / best['kinematic']:.3f} (wall, best of {repeat}), "
+          f"{min(cpu['dynamic']) / min(cpu['kinematic']):.3f} (CPU time), median of the {repeat} pairs "
+          f"{statistics.median(pairs):.3f} (range {pairs[0]:.3f}-{pairs[-1]:.3f})")
+
+
+def run(scenario: Path, duration: float, mode: str, warm: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        proc = subprocess.run([sys.executable, "-c", RUN, str(scenario), str(duration), mode, out],
-                              capture_output=True, text=True, check=True)
+        proc = subprocess.run([sys.executable, "-c", RUN, str(scenario), str(duration), mode, out,
+                               *(("warm",) if warm else ())], capture_output=True, text=True, check=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -155,19 +183,8 @@ def main() -> None:
     if args.only == "traci":
         return user_loop(args.duration, args.repeat)
 
-    best: dict[str, float] = {}
-    cpu: dict[str, float] = {}
-    steps: dict[str, int] = {}
-    for _ in range(args.repeat):  # interleaved, best of n: the machine is shared
-        for mode in ("kinematic", "dynamic"):
-            r = run(SCENARIO, args.duration, mode)
-            best[mode], steps[mode] = min(best.get(mode, float("inf")), r["wall"]), r["steps"]
-            cpu[mode] = min(cpu.get(mode, float("inf")), r["cpu"])
-    print(f"highway_merge, {args.duration:.0f} s simulated, one ego: kinematic {best['kinematic']:.2f} s "
-          f"({steps['kinematic']} steps), dynamic {best['dynamic']:.2f} s ({steps['dynamic']} steps), "
-          f"ratio dynamic/kinematic = {best['dynamic'] / best['kinematic']:.3f} (wall), "
-          f"{cpu['dynamic'] / cpu['kinematic']:.3f} (CPU time: steadier on a shared machine)")
-
+    for warm in (False, True):
+        ratio(args.duration, args.repeat, warm)
     if args.only == "ratio":
         return
     with tempfile.TemporaryDirectory() as tmp:
