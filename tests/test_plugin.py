@@ -287,3 +287,60 @@ def test_libsumo_calls_without_their_wrappers_answer_alike(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert result["checked"] > 1000 and result["differ"] == [] and result["unbound"] == []
+
+
+# an external controller drives the car off a flat road and, later, straight on past a right-angle turn
+OFF_THE_NETWORK = """
+import json, sys
+folder = sys.argv[1]
+import libsumo as traci, vdm_traffic
+from vdm_traffic.sumo.adapter import sumo_binary
+traci.start([sumo_binary("sumo"), "-c", folder + "/c.sumocfg", "--no-warnings", "true"])
+traci.vehicle.add("ego", "r", depart="0", departSpeed="10")
+plugin = vdm_traffic.DynamicVehicles(traci, {"ego": "midsize-sedan"})
+traci.addStepListener(plugin)
+for _ in range(300):
+    traci.simulationStep()
+    t, x = traci.simulation.getTime(), plugin.state("ego").state.x
+    if 10.0 <= t < 14.0:
+        plugin.set_controls("ego", throttle=0.2, steer=-0.6)  # off the road to the right, and back
+    elif x > 270.0:
+        plugin.set_controls("ego", throttle=0.1, steer=0.0)  # straight on past the turn at x = 300 m
+lengths = {lane: traci.lane.getLength(lane) for lane in traci.lane.getIDList()}
+rows = [(r.lane, r.lane_pos, r.lateral_offset, r.slope, r.grade, r.f_grade) for r in plugin.recorder.rows]
+traci.close()
+print(json.dumps({"rows": rows, "lengths": lengths}))
+"""
+
+
+def test_off_the_network_the_grade_holds_and_clamped_offsets_are_nan(tmp_path):
+    """Off the network SUMO's getSlope answers INVALID_DOUBLE_VALUE (-2^30 degrees): read as a slope, the
+    grade filter ran to its -0.35 rad clamp and the car braked against a phantom 35 % descent on a flat
+    road (5 kN; Hamburg, Monaco). And a position beyond a lane's end, which SUMO clamps to the lane's
+    length - 0.1 m, has its lateral offset measured off the lane's end point: not an offset (1.3 m)."""
+    net = _netconvert(tmp_path, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="300" y="0"/>
+        <node id="c" x="300" y="300"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="1" speed="15"/>
+        <edge id="bc" from="b" to="c" numLanes="1" speed="15"/>
+        """)
+    (tmp_path / "r.rou.xml").write_text(f'<routes>{CAR_TYPE}<route id="r" edges="ab bc"/></routes>')
+    (tmp_path / "c.sumocfg").write_text(
+        f'<configuration><input><net-file value="{net.name}"/><route-files value="r.rou.xml"/></input>'
+        '<time><step-length value="0.1"/></time></configuration>')
+    proc = subprocess.run([sys.executable, "-c", OFF_THE_NETWORK, str(tmp_path)], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    rows, lengths = res["rows"], res["lengths"]
+    off = [r for r in rows if r[0] == ""]
+    assert len(off) > 20  # both excursions left the network
+    assert all(r[3] != r[3] for r in off)  # no slope there (nan)
+    assert all(r[4] == 0.0 and r[5] == 0.0 for r in rows)  # the flat road's grade throughout: no grade force
+    on = [r for r in rows if r[0]]
+    assert all(abs(r[3]) < 1e-9 for r in on)
+    clamped = [r for r in on if r[1] >= lengths[r[0]] - 0.1 - 1e-6]
+    assert clamped and all(r[2] != r[2] for r in clamped)  # (SUMO 1.28 clamps the run past the turn's end)
+    assert all(abs(r[2]) < 2.5 for r in on if r[2] == r[2])

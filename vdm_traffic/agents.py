@@ -64,10 +64,14 @@ class RoadConditions:
         return cls(dict(bank), dict(friction), min(dt / filter_time, 1.0) if filter_time > 0 else 1.0, max_grade)
 
     def clamp(self, slope: float) -> float:
-        return clip(slope, -self.max_grade, self.max_grade)
+        """SUMO's slope [rad] within +-max_grade; level (0.0) where SUMO has none (nan: off the network)."""
+        return clip(slope, -self.max_grade, self.max_grade) if slope == slope else 0.0
 
     def filtered(self, grade: float, slope: float) -> float:
-        """The grade after one more step of SUMO's (noisy) slope, clamped and low-pass filtered."""
+        """The grade after one more step of SUMO's (noisy) slope, clamped and low-pass filtered; held where
+        SUMO has no slope (nan: the car is off the network)."""
+        if slope != slope:
+            return grade
         hi = self.max_grade  # clamp() inline: once per ego and step
         slope = -hi if slope < -hi else hi if slope > hi else slope
         return grade + (slope - grade) * self.grade_gain

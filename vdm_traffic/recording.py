@@ -139,7 +139,7 @@ def write_fcd(path: str | Path, rows: Sequence[TrajectoryRow], cog_to_front: dic
                     fh.write(f'        <vehicle id={quoteattr(r.ego)} x="{x:.2f}" y="{y:.2f}" z="{r.z:.2f}" '
                              f'angle="{sumo_angle(r.yaw):.2f}" type="DEFAULT_VEHTYPE" speed="{speed:.2f}" '
                              f'pos="{0.0 if pos != pos else pos:.2f}" lane={quoteattr(r.lane)} '
-                             f'slope="{math.degrees(r.slope):.2f}"/>\n')
+                             f'slope="{math.degrees(r.slope) if r.slope == r.slope else 0.0:.2f}"/>\n')
                 fh.write("    </timestep>\n")
             fh.write("</fcd-export>\n")
 

@@ -38,6 +38,9 @@ from vdm_traffic.sumo.convert import yaw_from_sumo_angle  # noqa: E402
 from vdm_traffic.sumo.network import SumoNetwork  # noqa: E402
 from vdm_traffic.sumo.records import BestLane, Collision, EgoReading, Handover, StepEvents  # noqa: E402,F401
 
+# m: SUMO clamps a moveToXY position beyond a lane's end to its length - POSITION_EPS (0.1 m; libsumo's
+# Helper::moveToXYMap_matchingRoutePosition) and measures the lateral offset off that end point
+LANE_END_CLAMP = 0.1 + 1e-6
 KEEP_ROUTE_EXACT = 3  # moveToXY: bit 0 = stay on the route's edges, bit 1 = keep the exact x, y
 SPEED_MODE_CAR_FOLLOWING = 31  # safe speed, accel/decel limits, right of way, red lights: the intention
 LANE_CHANGE_MODE_WISH_ONLY = 0  # SUMO changes no lane itself; its model still computes its wish
@@ -327,11 +330,14 @@ class Sumo(SumoSession):
             if index is None:
                 index = self._lane_index[lane] = v.getLaneIndex(veh)
             edge, lane_pos, lateral = self.lane_edge(lane), v.getLanePosition(veh), v.getLateralLanePosition(veh)
-        else:
-            index, edge, lane_pos, lateral = -1, v.getRoadID(veh), math.nan, math.nan
+            if lane_pos >= self.lane_length(lane) - LANE_END_CLAMP:
+                lateral = math.nan  # a position beyond the lane's end: SUMO's offset is then off the end point
+            slope = math.radians(v.getSlope(veh))
+        else:  # off the network SUMO has no slope (its getSlope answers INVALID_DOUBLE_VALUE, -2^30 degrees)
+            index, edge, lane_pos, lateral, slope = -1, v.getRoadID(veh), math.nan, math.nan, math.nan
         return tuple.__new__(EgoReading, (  # in EgoReading's order (a NamedTuple's __new__ without its frame)
             x, y, z, yaw, speed, accel, lane, index, edge, lane_pos, lateral,
-            math.radians(v.getSlope(veh)), v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
+            slope, v.getSpeedWithoutTraCI(veh), leader_id, gap, leader_speed,
             wish, urgent, strategic, v.getRouteIndex(veh),
             blocked_bits(left, right),
         ))

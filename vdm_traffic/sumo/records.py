@@ -18,8 +18,8 @@ class EgoReading(NamedTuple):
     lane_index: int
     edge: str
     lane_pos: float  # m along the lane, front bumper
-    lateral_offset: float  # m, front bumper from the lane centre, + left
-    slope: float  # rad, + uphill
+    lateral_offset: float  # m, front bumper from the lane centre, + left (nan off the network and at a lane's end clamp)
+    slope: float  # rad, + uphill (nan off the network)
     v_desired: float  # m/s, the car-following model's speed for the next step
     leader: str  # '' when none
     gap: float  # m, nan when no leader
