@@ -168,6 +168,8 @@ def test_grade_is_clamped_and_filtered():
     g2 = road.filtered(g, 10.0)  # a spike of noisy elevation data: clamped first
     assert g2 == pytest.approx(g + gain * (limit - g))
     assert RoadConditions.of({}, {}, 0.0, limit, 0.1).grade_gain == 1.0  # no filter
+    # off the network SUMO has no slope (Sumo.read: nan): the grade holds, and a start there is level
+    assert road.filtered(g2, math.nan) == g2 and road.clamp(math.nan) == 0.0
 
 
 def test_kinematic_rows_record_the_filtered_grade(sedan_mp):
