@@ -231,3 +231,25 @@ def test_the_cornering_drag_is_not_braked_for_again(sedan_mp):
                                    -3.0 + 300.0 / sedan_mp.mass, True)
     plain = longitudinal_command(15.0, 14.7, -3.0, 3, 0.0, 0.1, sedan_mp, Road(), gains, -3.0, True)
     assert with_drag.brake == pytest.approx(shifted.brake, rel=1e-9) and with_drag.brake < plain.brake
+
+
+def test_a_braking_ramp_leaves_no_integral_behind_and_a_held_speed_still_learns_its_error(sedan_mp):
+    """On a ramp (braking at 2.2 m/s^2: the target is the speed to reach by the end of each step) the
+    speed error v_target - v is the ramp's lead of a dt, not an error: integrated, it wound up by
+    -a dt per second and took ki times that off every acceleration SUMO asked for afterwards (Monaco:
+    -3 m/s s after 14 stops, 0.9 of SUMO's 1.95 m/s^2). At a held target the integral still removes a
+    steady error (an ideal car v' = a - 0.3 m/s^2)."""
+    gains = LongitudinalGains(**COSIM_LONGITUDINAL)
+    dt, v, integral, accel, braking = 0.1, 20.0, 0.0, 0.0, False
+    for _ in range(50):
+        cmd = longitudinal_command(v, v - 2.2 * dt, -2.2, 4, integral, dt, sedan_mp, Road(), gains, accel, braking)
+        v, integral, accel, braking = v + cmd.accel * dt, cmd.integral, cmd.accel, cmd.braking
+    assert v < 20.0 - 2.2 * 4.0 and integral == 0.0  # braked down the ramp; nothing learnt from its lead
+    rate = longitudinal_command(v, v, 1.95, 3, integral, dt, sedan_mp, Road(), gains, 1.95)
+    assert rate.accel == pytest.approx(1.95, abs=1e-12)  # SUMO's dawdled mean, as asked
+    v, integral, accel, braking = 20.0, 0.0, 0.0, False
+    for _ in range(600):
+        cmd = longitudinal_command(v, 20.0, (20.0 - v) / dt, 4, integral, dt, sedan_mp, Road(), gains, accel, braking)
+        v, integral, accel, braking = v + (cmd.accel - 0.3) * dt, cmd.integral, cmd.accel, cmd.braking
+    # without the integral the bias would leave 0.3 / (1 / dt + kp) = 0.026 m/s: learnt, under half of that
+    assert abs(20.0 - v) < 0.5 * 0.3 / (1.0 / dt + gains.kp) and gains.ki * integral > 0.2

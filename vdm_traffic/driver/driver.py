@@ -225,7 +225,8 @@ def drive(
     """One control period: controls to apply from t for dt seconds (about cfg.control_period),
     to reach speed v_target [m/s] in time_to_target [s] and track `path`. `follow_rate`: v_target
     is a rate from the present speed, renewed every step (the curve cap's braking, `Plan.rate`),
-    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back.
+    followed as asked: feedforward through the inverse model, not shaped, low-passed or fed back (only
+    the integral's correction of a steady error, learnt at held speeds, applies to it as to any demand).
     `settings`: `drive_settings(cfg, mp, k_us)`, held by a caller that drives the same car every period.
     `coast`: no drive force (at most the closed throttle's; the brake if more is asked)."""
     # where the front bumper (the point SUMO measures) is relative to the reference path

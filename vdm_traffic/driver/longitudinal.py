@@ -20,6 +20,7 @@ from vdm_traffic.vehicle.state import ModelParams, Road
 LOW_SPEED_PEDAL_BAND = 0.5  # m/s^2 added to pedal_band at standstill, fading out at COAST_MIN_SPEED
 COAST_MIN_SPEED = 5.0  # m/s: slower, the brake does the stopping precisely
 SHAPE_MIN_SPEED = 1.0  # m/s: slower (stopping, moving off), small speed errors are closed in one step (driver.drive)
+STEADY_DEMAND = 0.5  # m/s^2: a demand below this holds a speed (the integral learns its error there)
 SWITCH_FIRM = 1.0  # m/s^2 beyond coasting: a demand this firm moves the foot to the other pedal at once
 
 
@@ -174,7 +175,12 @@ def longitudinal_command(
         if force < mass * SWITCH_FIRM - drag and v_target - v < switch_error:
             throttle, brake, coasting = 0.0, 0.0, True
     saturated = throttle > 1.0 or brake > 1.0
-    if not saturated and not coasting and abs(ki_term + ki * error * dt) <= integral_limit:
+    # the integral learns a steady speed error (an inverse-model or grade mismatch at a held target); on a
+    # target that moves (a braking or accelerating ramp) v_target - v is the ramp's lead of a dt, not an
+    # error: integrated, each ramp wound it up by -a dt per second (Monaco: -3 m/s s after 14 stops, 0.9 m/s^2
+    # less of every acceleration SUMO asked for)
+    if (not saturated and not coasting and -STEADY_DEMAND < accel_target < STEADY_DEMAND
+            and abs(ki_term + ki * error * dt) <= integral_limit):
         integral += error * dt  # anti-windup: integrate only while the actuators can respond
     # the brake stays the pedal in use while the car coasts after it (the hysteresis holds until the throttle)
     return LongitudinalCommand(throttle if throttle < 1.0 else 1.0, brake if brake < 1.0 else 1.0, integral, accel,
