@@ -273,3 +273,34 @@ def test_the_lane_change_speed_keeps_curve_and_change_within_the_curves_lateral_
     assert v * v * (kappa + peak) == pytest.approx(a_y)  # v^2 (kappa + d'') = a_y exactly
     assert v < alone
     assert lane_change_speed(peak, 0.5, a_lc, a_y) == pytest.approx(alone)  # a braking floor near standstill
+
+
+def test_a_change_begun_held_at_the_lanes_end_is_the_shortest(sedan_mp):
+    """Held at its lane's end (SUMO waits for the change there) the car creeps through the change: it is
+    lane_change_min_length long, whatever acceleration a creep pulse before it left in memory (planned for
+    2 m/s^2 up to the lane's limit it was 48.7 m: the car left the network beyond the lane's end; Bologna,
+    seed 1). Elsewhere the acceleration still lengthens it (test_the_lane_change_length_covers...)."""
+    from types import SimpleNamespace
+    from vdm_traffic.driver.driver import DriverConfig, DriverMemory
+    from vdm_traffic.driver.path import shape_length
+    from vdm_traffic.driver.path_update import _change_to
+    from vdm_traffic.sumo.records import EgoReading
+
+    class Net(FakeNet):
+        def lane_length(self, lane):
+            return shape_length(self.shapes[lane])
+
+        def lane_max_speed(self, lane):
+            return 13.89
+
+    def length_at(pos, accel):
+        r = EgoReading(pos, 0.0, 0.0, 0.0, 0.3, 0.0, "a_0", 0, "a", pos, 0.0, 0.0, 0.5, "", math.nan, math.nan,
+                       1, True, True, 0)
+        best = SimpleNamespace(lanes=("a_1", ":J_0_0", ":J_1_0", "b_0", ":K_0_0", "c_0"))
+        _, memory = _change_to(Net(), "ego", ["a", "b", "c"], r, "a_1", best, None,
+                               DriverMemory()._replace(accel=accel), (pos, 0.0), DriverConfig(), sedan_mp, 2.5,
+                               1.8, 0.3, 200.0)
+        return memory.lane_change.length
+
+    assert length_at(99.0, 2.0) == DriverConfig().lane_change_min_length == length_at(99.0, 0.0)
+    assert length_at(50.0, 2.0) > 40.0

@@ -50,6 +50,8 @@ class PlanNetwork(Protocol):
     def lane_length(self, lane: str) -> float: ...
     def edge_lane_count(self, edge: str) -> int: ...
     def best_lanes(self, veh: str) -> dict: ...
+    def exists(self, veh: str) -> bool: ...
+    def follow_speed(self, veh: str, speed: float, gap: float, leader_speed: float, leader: str) -> float: ...
 
 
 def held_at_end(net: PlanNetwork, r: EgoReading) -> bool:
@@ -139,7 +141,11 @@ def _change_to(net: PlanNetwork, ego_id: str, route: Sequence[str], r: EgoReadin
     raw = path_from(net, ego_id, route, lane, r.route_index, ahead + max(r.lane_pos, 0.0), best)
     new = reference_path(net, raw, front, None, cfg, decel, width, v, **_body(mp))
     proj = new.project(*front, new.node_hint(r.lane_pos))
-    length = lane_change_length(abs(proj.offset), v, cfg, max(memory.accel, 0.0), v_limit(net, raw))
+    # held at its lane's end the car creeps through the change (planner: CREEP_SPEED): the shortest one. Planned
+    # for the acceleration of a creep pulse before it (1.97 m/s^2 up to the lane's limit) a change there was
+    # 48.8 m long, and the car left the network beyond the lane's end, SUMO's wish decaying to 0 (Bologna, seed 1)
+    accel = 0.0 if held_at_end(net, r) else max(memory.accel, 0.0)
+    length = lane_change_length(abs(proj.offset), v, cfg, accel, v_limit(net, raw))
     slope = bend = 0.0
     if path is not None:
         slope = math.remainder(path.heading(memory.s) + lane_change_slope_curvature(memory.lane_change, memory.s)[0]
