@@ -4,6 +4,7 @@ premise), and stop-and-go behind a leader end to end on real libsumo."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -211,3 +212,46 @@ def test_accelerating_into_a_lower_limit_after_a_junction_lands_on_it(tmp_path):
     assert allowed_speed(cache, Net(), "ab_0", 1.1, 20.0) == pytest.approx(24.2)  # cached per lane (static)
     assert allowed_speed({}, Net(), "ab_0", 1.1, 20.0) == 20.0  # at most the vType's maxSpeed
     assert allowed_speed(cache, Net(), "", 1.1, 30.0) == math.inf  # off the network
+
+
+@pytest.mark.sumo
+def test_a_leader_on_the_path_is_kept_where_sumo_maps_the_car_off_it(tmp_path):
+    """A one-lane road widens into two at a junction; the route goes on from the left lane, where a car
+    is parked 12 m past the junction. Both internal lanes start where the car is and SUMO maps it onto
+    the first (to the right lane) for ~0.5 s: no leader there, and its wish stopped braking (the car
+    accelerated at 1.9 m/s^2 towards the parked car, then braked at 6.5; Ingolstadt, seed 1: into it).
+    The driver keeps the leader it followed on its path, at its gap dead-reckoned."""
+    from sumo_nets import _netconvert
+    _netconvert(tmp_path, """\
+        <node id="n0" x="0" y="0"/>
+        <node id="n1" x="200" y="0"/>
+        <node id="n2" x="400" y="0"/>
+        <node id="n3" x="600" y="0"/>
+        """, """\
+        <edge id="a" from="n0" to="n1" numLanes="1" speed="13.89"/>
+        <edge id="b" from="n1" to="n2" numLanes="2" speed="13.89"/>
+        <edge id="c" from="n2" to="n3" numLanes="1" speed="13.89"/>
+        """, """\
+        <connection from="a" to="b" fromLane="0" toLane="0"/>
+        <connection from="a" to="b" fromLane="0" toLane="1"/>
+        <connection from="b" to="c" fromLane="1" toLane="0"/>
+        """)
+    scenario = _scenario(tmp_path, """\
+        <vType id="car" sigma="0" speedDev="0"/>
+        <vehicle id="parked" type="car" depart="0" departLane="1" departPos="12" departSpeed="0">
+            <route edges="b c"/><stop lane="b_1" endPos="13" duration="60"/></vehicle>
+        <vehicle id="ego" type="car" depart="1" departSpeed="13"><route edges="a b c"/></vehicle>
+        """, 25.0)
+    out = tmp_path / "out"
+    with Simulation(scenario, out) as sim:
+        while sim.step():
+            pass
+    c = trajectory(out, "ego")
+    off_path = np.array([lane == ":n1_0_0" for lane in c["lane"]])
+    assert off_path.sum() >= 3  # SUMO had the car on the internal lane to b_0 (premise)
+    assert not any(c["leader"][off_path])  # ... and no leader for it there
+    assert np.all(c["ax"][off_path] < 0.0)  # the car kept braking for the parked one (was +1.9 m/s^2)
+    assert c["ax"].min() > -4.5 - 0.5  # at most SUMO's decel (was -6.5)
+    assert c["vx"][-1] == pytest.approx(0.0, abs=0.01) and c["lane"][-1] == "b_1"  # stopped behind it
+    s = json.loads((out / "summary.json").read_text())
+    assert s["egos"]["ego"]["collisions"] == 0 and not [e for e in s["events"] if e["event"] == "collision"]

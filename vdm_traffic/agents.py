@@ -167,7 +167,7 @@ class DynamicEgo(_Agent):
         self.coast = False  # no drive force in the coming step (planner.Plan.coast)
         self.published_speed = self.speed_in_last_step = math.nan  # m/s: SUMO has it now / planned the last step with
         self.follow_then = math.nan  # m/s: SUMO's followSpeed for the ego at the last step's state (planner.follow_target)
-        self.leader_then = ("", math.nan)  # the leader's id and speed [m/s] at the last step (planner.plan)
+        self.leader_then = ("", math.nan, math.nan)  # the leader the last plan followed: id, speed m/s, gap m
         self.handover: Handover | None = None
         self.command: Command | None = None  # None: SUMO decides lanes and speed
         self._step_start: tuple | None = None  # (state, forces, controls, memory) before the last act
@@ -207,11 +207,11 @@ class DynamicEgo(_Agent):
             ahead = self.path.lane_at(self.memory.s + LAND_AHEAD * self.state.vx)  # (Monaco: 22.8 -> 15.2 m/s)
             if ahead != lane:
                 allowed = min(allowed, allowed_speed(self._allowed, sumo, ahead, self.speed_factor, self.max_speed))
-        path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast = plan(
+        path, memory, v_plan, self.curve_limited, v_curve, rate, self.coast, self.leader_then = plan(
             sumo, self.id, self.route, seen, self.state, self.memory, self.path, self.cfg, self.mp, t, self.dt,
             self.cf_accel, self.cf_decel, self.speed_in_last_step, self._width, self.cf_accel_mean,
             (self.follow_then, follow_now), allowed, self._plan_settings, self.leader_then, self.road)
-        self.follow_then, self.leader_then, self.path, self.memory = follow_now, (leader, leader_speed), path, memory
+        self.follow_then, self.path, self.memory = follow_now, path, memory
         self.v_curve = v_curve if math.isfinite(v_curve) else math.nan
         v_target = v_plan
         if cmd is not None:

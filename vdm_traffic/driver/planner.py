@@ -43,6 +43,7 @@ class Plan(NamedTuple):
     v_curve: float = float("inf")  # m/s, the speed the path allows at the end of the step
     rate: bool = False  # v_target is a rate from the present speed (drive: follow_rate), not a speed to hold
     coast: bool = False  # no drive force in the coming step (closing in on a braking leader): at most coasting
+    leader: tuple[str, float, float] = ("", float("nan"), float("nan"))  # the leader followed: id, speed m/s, gap m
 
 
 class PlanSettings(NamedTuple):
@@ -80,7 +81,7 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
          cf_accel: float, cf_decel: float, speed_in_last_step: float,
          vehicle_width: float = DEFAULT_VEHICLE_WIDTH, cf_accel_mean: float | None = None,
          follow: tuple[float, float] = (math.nan, math.nan), allowed_speed: float = math.inf,
-         settings: PlanSettings | None = None, leader_then: tuple[str, float] = ("", math.nan),
+         settings: PlanSettings | None = None, leader_then: tuple[str, float, float] = ("", math.nan, math.nan),
          road: Road = Road()) -> Plan:
     """The plan for the coming step of ego `ego_id` at time t: path, memory, v_target.
 
@@ -91,7 +92,8 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
     follow_target). `allowed_speed`: the speed SUMO lets the ego drive on its lane, m/s (lane limit x
     speed factor, at most the vType's maxSpeed), on which an acceleration lands (land_on). `settings`:
     `plan_settings(cfg, mp)`, held by a caller that plans for the same car every step. `leader_then`:
-    the leader's id and speed [m/s] at the last step (a braking leader is not sped up to). `road`: the
+    the leader the last plan followed, its id, speed [m/s] and gap [m] (a braking leader is not sped up to;
+    one SUMO drops while it has the car on a lane off its path is kept: `Plan.leader`). `road`: the
     grade the car is on (for its coasting deceleration into a bend, `bend_coast`)."""
     settings = plan_settings(cfg, mp) if settings is None else settings
     curve_decel, max_jerk, accel_filter_time, hold_speed, cog_to_front, _, _, bend_coast_loss, intent_of, hold_rise = \
@@ -188,7 +190,20 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
         # so SUMO moves it over at mid-change
         v_target, rate = min(CREEP_SPEED, vx + cf_accel * dt), False
-    return _new_tuple(Plan, (path, memory, v_target, curve_limited, v_curve, rate, coast))
+    followed = (leader, leader_speed, gap)
+    if len(leader_then) > 2 and leader_then[0] and leader != leader_then[0] and reading.lane not in path.lanes:
+        # SUMO has the car on a lane its path does not take (a lane split in a junction: both internal lanes
+        # start where the car is, SUMO takes the first), so its leader there is not the car's: the one last
+        # followed is kept, at its gap dead-reckoned, until SUMO has the car on its path again (Ingolstadt,
+        # seed 1: a car standing 11 m ahead was dropped for one 103 m ahead, and the ego drove into it)
+        kept_id, kept_speed, kept_gap = leader_then
+        kept_gap -= (v - kept_speed) * dt
+        if not gap <= kept_gap and net.exists(kept_id):  # (no leader now: gap nan)
+            v_kept = net.follow_speed(ego_id, vx, kept_gap if kept_gap > 0.0 else 0.0, kept_speed, kept_id)
+            if v_kept < v_target:
+                v_target, rate = v_kept, False
+            followed = (kept_id, kept_speed, kept_gap)
+    return _new_tuple(Plan, (path, memory, v_target, curve_limited, v_curve, rate, coast, followed))
 
 
 def _may_creep(net: PlanNetwork, r: EgoReading, path: LanePath, memory: DriverMemory) -> bool:
