@@ -217,6 +217,9 @@ def test_quality_measures():
     lanes = np.array(["e_0", "e_0", "e_1", "e_1", "e_0", "f_0", "f_1"])
     cols = {"lane": lanes, "edge": np.array(["e", "e", "e", "e", "e", "f", "f"]), "t": np.arange(7.0)}
     assert dq.lane_changes(cols) == (3, 1)
+    # SUMO's lane flickering at a boundary mid-change (0.1 s steps): one change, no reversal
+    lanes = np.array(["e_0", "e_0", "e_1", "e_0", "e_1", "e_1", "e_1"])
+    assert dq.lane_changes({"lane": lanes, "edge": np.array(["e"] * 7), "t": np.arange(7) * 0.1}) == (1, 0)
 
 
 def test_hard_braking_is_the_pedals_and_the_road_load_not_the_cornering_drag():

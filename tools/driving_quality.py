@@ -76,14 +76,23 @@ def trajectory(out: Path, ego: str) -> dict[str, np.ndarray]:
     return rows_of(table_columns(pq.read_table(out / "trajectory.parquet")), ego)
 
 
+FLICKER = 1.0  # s: a lane change undone this fast is SUMO's mapping flickering at a boundary, not a change
+
+
 def lane_changes(c: dict[str, np.ndarray], window: float = 30.0) -> tuple[int, int]:
     """(changes, reversals): same-edge lane index changes, and changes back to the lane left
-    less than `window` s before."""
+    less than `window` s before. While the front bumper runs along a lane boundary at mid-change
+    SUMO's lane flickers (Monaco, seed 3, 303.7-304.1 s: _1, _2, _1, _2 in one change of the driver's,
+    counted as three changes and two reversals): a change undone within FLICKER s is none (a change
+    of the driver's takes lane_change_time, >= 3 s, and a reversal two of them)."""
     lanes, edges, t = c["lane"], c["edge"], c["t"]
-    changes = []
+    changes: list[tuple[float, str, str]] = []
     for i in range(1, len(t)):
         if edges[i] == edges[i - 1] and lanes[i] != lanes[i - 1] and not str(edges[i]).startswith(":"):
-            changes.append((t[i], str(lanes[i - 1]), str(lanes[i])))
+            if changes and str(lanes[i]) == changes[-1][1] and t[i] - changes[-1][0] < FLICKER:
+                changes.pop()  # back within FLICKER s: neither was a change
+            else:
+                changes.append((t[i], str(lanes[i - 1]), str(lanes[i])))
     rev = sum(1 for a, b in zip(changes, changes[1:]) if b[2] == a[1] and b[0] - a[0] <= window)
     return len(changes), rev
 
