@@ -100,13 +100,16 @@ class KinematicsObservation:
         evx, evy = st.vx * c - st.vy * s, st.vx * s + st.vy * c  # world velocity of the CoG
         lane_angle = self.geometry.angle(reading.lane, reading.lane_pos) if reading.lane else yaw
         rel = _wrap(yaw - lane_angle)
-        ego = {"presence": 1.0, "long_off": reading.lane_pos, "lat_off": -reading.lateral_offset, "ang_off": -rel}
+        # SUMO has no lane position off the network, nor an offset at a lane's end clamp (nan, Sumo.read): 0 there
+        pos, lateral = reading.lane_pos, reading.lateral_offset
+        pos, lateral = (pos if pos == pos else 0.0), (lateral if lateral == lateral else 0.0)
+        ego = {"presence": 1.0, "long_off": pos, "lat_off": -lateral, "ang_off": -rel}
         if self.absolute:
             ego.update(x=st.x, y=st.y, vx=evx, vy=evy, heading=yaw)
         else:
             cr, sr = math.cos(rel), math.sin(rel)
             n = max(lane_count, 1)
-            ego.update(x=distance, y=(n - 1 - max(reading.lane_index, 0)) * LANE_WIDTH - reading.lateral_offset,
+            ego.update(x=distance, y=(n - 1 - max(reading.lane_index, 0)) * LANE_WIDTH - lateral,
                        vx=st.vx * cr - st.vy * sr, vy=-(st.vx * sr + st.vy * cr), heading=-rel)
         flat = self._row(ego)
         others = []
