@@ -37,8 +37,10 @@ def test_real_scenario_ego_completes_its_route(tmp_path, name):
     assert m["collisions"] == 0 and m["teleports"] == 0
     assert m["travel_time_s"] == pytest.approx(plain_travel, rel=0.25)
     c = trajectory(tmp_path / "out", ego)
-    for col in ("x", "y", "z", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "slope", "grade"):
+    for col in ("x", "y", "z", "yaw", "vx", "vy", "yaw_rate", "ax", "ay", "grade"):
         assert np.all(np.isfinite(c[col])), col
+    on = np.array([bool(lane) for lane in c["lane"]])  # SUMO has no slope off the network (a corner cut past its lanes)
+    assert np.all(np.isfinite(c["slope"][on])) and not np.any(np.isfinite(c["slope"][~on]))
     assert np.all(c["vx"] >= 0.0)
     if name == "ingolstadt":  # x ~ 211 000 m, y ~ 451 000 m: positions must stay smooth to the centimetre
         step = np.hypot(np.diff(c["x"]), np.diff(c["y"]))
