@@ -20,7 +20,8 @@ present, the real maps of tests/test_shared_scenarios.py, each in both modes thr
   lc / rev    lane changes (same-edge lane index changes) / A->B->A reversals within 30 s
   off_rms/max lateral offset from SUMO's lane centre (summary metrics: outside lane changes and junctions)
 
-Usage: python tools/driving_quality.py [--only NAME ...] [--no-shared] [--seeds N ...] [--keep DIR] [--json FILE]
+Usage: python tools/driving_quality.py [--only NAME ...] [--no-shared] [--unseen] [--seeds N ...] [--keep DIR]
+       [--json FILE]
 (--seeds: each scenario once per SUMO seed, instead of its own; the figures move with the traffic's
 draws, so a change is judged over several.)
 """
@@ -46,12 +47,29 @@ SHARED_CASES = {
     "ingolstadt": ("resco_ingolstadt21/ingolstadt21.sumocfg", "randUni10474:1", 450.0),
     "monaco": ("most_monaco_3d/most3d.sumocfg", "veh150", 450.0),
 }
+# `--unseen`: three more passenger cars per real map nobody tuned the driver on, picked by tools/pick_egos.py
+# (departing 60-250 s, route >= 1.2 km: the first, middle and last by departure); simulated seconds =
+# departure + route / 8 m/s + 120 (docs/cosim.md, "Twelve egos nobody tuned on")
+UNSEEN_CASES = {
+    "bologna-0": ("bologna_acosta/acosta.sumocfg", "Costa_12_23", 334.9),
+    "bologna-1": ("bologna_acosta/acosta.sumocfg", "Vittorio_Veneto_2_34", 461.8),
+    "bologna-2": ("bologna_acosta/acosta.sumocfg", "Costa_70_96", 599.1),
+    "hamburg-0": ("hamburg_tavf/hamburg.sumocfg", "PKW336", 348.1),
+    "hamburg-1": ("hamburg_tavf/hamburg.sumocfg", "PKW856", 455.4),
+    "hamburg-2": ("hamburg_tavf/hamburg.sumocfg", "PKW1394", 627.4),
+    "ingolstadt-0": ("resco_ingolstadt21/ingolstadt21.sumocfg", "carIn12858:1", 377.5),
+    "ingolstadt-1": ("resco_ingolstadt21/ingolstadt21.sumocfg", "carIn53503:1", 442.7),
+    "ingolstadt-2": ("resco_ingolstadt21/ingolstadt21.sumocfg", "carIn92360:1", 604.1),
+    "monaco-0": ("most_monaco_3d/most3d.sumocfg", "veh120", 497.8),
+    "monaco-1": ("most_monaco_3d/most3d.sumocfg", "veh312", 658.1),
+    "monaco-2": ("most_monaco_3d/most3d.sumocfg", "veh500", 673.2),
+}
 
 
-def scenarios(only: list[str] | None, shared: bool, work: Path) -> dict[str, Path]:
+def scenarios(only: list[str] | None, shared: bool, work: Path, unseen: bool = False) -> dict[str, Path]:
     found = {p.parent.name: p for p in sorted(SHIPPED.glob("*/scenario.toml"))}
     if shared and SHARED.is_dir():
-        for name, (config, ego, duration) in SHARED_CASES.items():
+        for name, (config, ego, duration) in {**SHARED_CASES, **(UNSEEN_CASES if unseen else {})}.items():
             toml = work / f"{name}.toml"
             toml.write_text(f'[sumo]\nconfig = "{(SHARED / config).as_posix()}"\nduration = {duration}\n'
                             f'[[ego]]\nid = "{ego}"\npreset = "midsize-sedan"\n')
@@ -191,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--only", nargs="*", help="scenario names (folder names; bologna, hamburg, ingolstadt, monaco)")
     ap.add_argument("--no-shared", action="store_true", help="skip the real maps of ../shared/scenarios")
+    ap.add_argument("--unseen", action="store_true", help="also the twelve egos of UNSEEN_CASES on the real maps")
     ap.add_argument("--seeds", nargs="+", type=int, help="run each scenario with each of these SUMO seeds")
     ap.add_argument("--keep", type=Path, help="keep the runs in this directory")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON")
@@ -200,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.keep:
             args.keep.mkdir(parents=True, exist_ok=True)
         rows = []
-        for name, scenario in scenarios(args.only, not args.no_shared, work).items():
+        for name, scenario in scenarios(args.only, not args.no_shared, work, args.unseen).items():
             for seed in args.seeds or [None]:
                 rows.extend(measure(name, scenario, work, args.keep, seed))
     head = ["scenario", "ego", "tt_ratio", "curve%", "ay_p99", "ay_excess", "hard_brk", "jerk_rms", "pedal/min",
