@@ -344,3 +344,57 @@ def test_off_the_network_the_grade_holds_and_clamped_offsets_are_nan(tmp_path):
     clamped = [r for r in on if r[1] >= lengths[r[0]] - 0.1 - 1e-6]
     assert clamped and all(r[2] != r[2] for r in clamped)  # (SUMO 1.28 clamps the run past the turn's end)
     assert all(abs(r[2]) < 2.5 for r in on if r[2] == r[2])
+
+
+# an external controller drives the car off the road, stops it there and hands it back to the driver
+STOPPED_OFF_THE_NETWORK = """
+import json, sys
+folder = sys.argv[1]
+import libsumo as traci, vdm_traffic
+from vdm_traffic.sumo.adapter import sumo_binary
+traci.start([sumo_binary("sumo"), "-c", folder + "/c.sumocfg", "--no-warnings", "true"])
+traci.vehicle.add("ego", "r", depart="0", departSpeed="10")
+plugin = vdm_traffic.DynamicVehicles(traci, {"ego": "midsize-sedan"})
+traci.addStepListener(plugin)
+lanes = []
+while traci.simulation.getMinExpectedNumber() > 0 and traci.simulation.getTime() < 200.0:
+    traci.simulationStep()
+    t = traci.simulation.getTime()
+    if plugin.status("ego").phase != "active":
+        break
+    if 10.0 <= t < 12.0:
+        plugin.set_controls("ego", throttle=0.2, steer=-0.6)  # off the road to the right
+    elif 12.0 <= t < 16.0:
+        plugin.set_controls("ego", brake=1.0)  # and stopped there
+    lanes.append((t, plugin.recorder.rows[-1].lane, plugin.state("ego").state.vx))
+status = plugin.status("ego")._asdict()
+traci.close()
+print(json.dumps({"lanes": lanes, "status": status}))
+"""
+
+
+def test_a_car_handed_back_standing_off_the_network_creeps_back_onto_its_path(tmp_path):
+    """Off the network SUMO has no wish for the car (it decays to 0): handed back to the driver standing
+    there, the car stood for good (Monaco veh500, seed 3: 217 s after a lane change begun at a short lane's
+    end). It creeps on along its path until SUMO has it on a lane again, and drives its route to the end."""
+    net = _netconvert(tmp_path, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="300" y="0"/>
+        <node id="c" x="300" y="300"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="1" speed="15"/>
+        <edge id="bc" from="b" to="c" numLanes="1" speed="15"/>
+        """)
+    (tmp_path / "r.rou.xml").write_text(f'<routes>{CAR_TYPE}<route id="r" edges="ab bc"/></routes>')
+    (tmp_path / "c.sumocfg").write_text(
+        f'<configuration><input><net-file value="{net.name}"/><route-files value="r.rou.xml"/></input>'
+        '<time><step-length value="0.1"/></time></configuration>')
+    proc = subprocess.run([sys.executable, "-c", STOPPED_OFF_THE_NETWORK, str(tmp_path)], capture_output=True,
+                          text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    handed = [(t, lane, v) for t, lane, v in res["lanes"] if 16.0 <= t < 16.15]
+    assert handed and handed[0][1] == "" and handed[0][2] < 0.05  # handed back standing off the network
+    back = [t for t, lane, _ in res["lanes"] if t > 16.0 and lane]
+    assert back and back[0] < 40.0  # on a lane again
+    assert res["status"]["end_reason"] == "arrived"  # and on to the end of its route
