@@ -190,10 +190,10 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
         # so SUMO moves it over at mid-change
         v_target, rate = min(CREEP_SPEED, vx + cf_accel * dt), False
-    if v_target < CREEP_SPEED and not reading.lane and path.length - memory.s > CREEP_ROOM:
-        # off the network SUMO has no intention for the car (its wish decays to 0: Monaco veh500, seed 3, stood
-        # 217 s off the network after a lane change begun at a short lane's end): it creeps on along its path
-        # until SUMO has it on a lane again
+    if v_target < CREEP_SPEED and v_target <= vx and not reading.lane and path.length - memory.s > CREEP_ROOM:
+        # off the network SUMO's wish may decay to 0 (Monaco veh500, seed 3, stood 217 s off the network after a
+        # lane change begun at a short lane's end): the car creeps on along its path until SUMO has it on a lane
+        # again (not where SUMO still accelerates it: a rate there, as anywhere)
         v_target, rate = min(CREEP_SPEED, vx + cf_accel * dt), False
     followed = (leader, leader_speed, gap)
     if len(leader_then) > 2 and leader_then[0] and leader != leader_then[0] and reading.lane not in path.lanes:
