@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from vdm_traffic.vehicle.body import body_rates
+from vdm_traffic.vehicle.body import blend_weight, body_rates
 from vdm_traffic.vehicle.gearbox import next_gear
 from vdm_traffic.vehicle.state import V_SLIP_MIN, ModelParams
 from vdm_traffic.vehicle.tires import SHARE_MIN, fiala, pacejka_slip, pacejka_step
@@ -76,7 +76,7 @@ def nonlinear_rates(mp: ModelParams, k: Any, xp: Any, linear: Callable, start: t
 
     def rates(vx: Any, vy: Any, r: Any, gear: Any) -> Any:
         lin = linear(vx, vy, r, gear)
-        w = 0.5 * (tanh((vx - v_blend) * inv_blend) + 1.0)
+        w = blend_weight(vx, v_blend, inv_blend, tanh)
         inv_vs, s_f, s_r = slips(vx, vy, r)
         if t.fiala:  # load transfer and friction ellipse of this substep
             f_x, fz_f, fz_r, f_tire = loads(lin.f_drive, lin.f_aero)

@@ -15,9 +15,15 @@ fixed order: the generated kernel traces it (bit-identical to this generic form)
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 from vdm_traffic.vehicle.state import V_REST
+
+
+def blend_weight(vx: Any, v_blend: Any, inv_blend: Any, tanh: Callable[[Any], Any]) -> Any:
+    """The low-speed blend weight w = 0.5 (tanh((v_x - v_b) / w_b) + 1) (CommonRoad's): 0 kinematic, 1 dynamic;
+    inv_blend = 1 / w_b (`KernelConstants.inv_blend_width`), tanh the backend's."""
+    return 0.5 * (tanh((vx - v_blend) * inv_blend) + 1.0)
 
 
 def body_rates(f_yf: Any, f_yr: Any, f_x: Any, vx: Any, vy: Any, r: Any, w: Any, rkin_per_v: Any, sin_delta: Any,

@@ -40,7 +40,7 @@ import numpy as np
 from vdm_traffic.vehicle.backend import ArrayOps, FloatOps, ops_for
 from vdm_traffic.vehicle.gearbox import next_gear, shift_thresholds
 from vdm_traffic.vehicle.axles import nonlinear_rates
-from vdm_traffic.vehicle.body import body_rates
+from vdm_traffic.vehicle.body import blend_weight, body_rates
 from vdm_traffic.vehicle.tires import ackermann_angles
 from vdm_traffic.vehicle.state import GRAVITY, V_SLIP_MIN, Controls, Forces, ModelParams, Road, VehicleState
 
@@ -212,7 +212,7 @@ def make_rates(mp: ModelParams, k: StepConstants, xp: Ops, start: tuple | None =
         f_aero = aero * vx * vx
         f_x = f_drive - f_aero - resist
 
-        w = 0.0 if kinematic else 0.5 * (tanh((vx - v_blend) * inv_blend) + 1.0)
+        w = 0.0 if kinematic else blend_weight(vx, v_blend, inv_blend, tanh)
         inv_vs = 1.0 / maximum(vx, V_SLIP_MIN)
         f_yf = cf_delta - cf * (vy + lf * r) * inv_vs  # C_f (delta - theta_f)
         f_yr = -cr * (vy - lr * r) * inv_vs  # -C_r theta_r

@@ -28,6 +28,7 @@ from bisect import bisect_right
 from typing import NamedTuple
 
 from vdm_traffic.vehicle.backend import FloatOps
+from vdm_traffic.vehicle.body import blend_weight
 from vdm_traffic.vehicle.dynamics import engine_drag_force, max_drive_force
 from vdm_traffic.vehicle.state import GRAVITY, Controls, ModelParams, Road
 
@@ -140,9 +141,8 @@ def wheel_angle_for_yaw_rate(v: float, yaw_rate: float, mp: ModelParams, underst
 def cornering_drag(v: float, yaw_rate: float, delta: float, mp: ModelParams) -> float:
     """The dynamic bicycle's cornering drag [N] in a steady turn at v [m/s], yaw rate [rad/s] and road-wheel
     angle delta [rad]: w F_yf sin(delta), with the steady front axle force F_yf = m v r l_r / L (the yaw
-    moment balance l_f F_yf = l_r F_yr with m v r = F_yf + F_yr) and w the low-speed blend weight
-    0.5 (tanh((v - v_blend) / w_blend) + 1) of `dynamics.make_rates`."""
-    w = 0.5 * (math.tanh((v - mp.blend_speed) / mp.blend_width) + 1.0)
+    moment balance l_f F_yf = l_r F_yr with m v r = F_yf + F_yr) and w the model's low-speed blend weight."""
+    w = blend_weight(v, mp.blend_speed, 1.0 / mp.blend_width, math.tanh)  # (the kernel's inv_blend_width)
     return w * mp.mass * v * yaw_rate * mp.lr / mp.wheelbase * math.sin(delta)
 
 
