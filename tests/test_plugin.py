@@ -289,8 +289,24 @@ def test_libsumo_calls_without_their_wrappers_answer_alike(tmp_path):
     assert result["checked"] > 1000 and result["differ"] == [] and result["unbound"] == []
 
 
-# an external controller drives the car off a flat road and, later, straight on past a right-angle turn
-OFF_THE_NETWORK = """
+def _turn_config(folder):
+    """A flat one-lane road, 300 m east then 300 m north (a right-angle turn at b), no other traffic."""
+    net = _netconvert(folder, """\
+        <node id="a" x="0" y="0"/>
+        <node id="b" x="300" y="0"/>
+        <node id="c" x="300" y="300"/>
+        """, """\
+        <edge id="ab" from="a" to="b" numLanes="1" speed="15"/>
+        <edge id="bc" from="b" to="c" numLanes="1" speed="15"/>
+        """)
+    (folder / "r.rou.xml").write_text(f'<routes>{CAR_TYPE}<route id="r" edges="ab bc"/></routes>')
+    (folder / "c.sumocfg").write_text(
+        f'<configuration><input><net-file value="{net.name}"/><route-files value="r.rou.xml"/></input>'
+        '<time><step-length value="0.1"/></time></configuration>')
+
+
+# the head of the scripts below: the ego on _turn_config's road, driven by the plug-in (argv: its folder)
+TURN_LOOP = """
 import json, sys
 folder = sys.argv[1]
 import libsumo as traci, vdm_traffic
@@ -299,6 +315,19 @@ traci.start([sumo_binary("sumo"), "-c", folder + "/c.sumocfg", "--no-warnings", 
 traci.vehicle.add("ego", "r", depart="0", departSpeed="10")
 plugin = vdm_traffic.DynamicVehicles(traci, {"ego": "midsize-sedan"})
 traci.addStepListener(plugin)
+"""
+
+
+def _turn_run(folder, body: str) -> dict:
+    _turn_config(folder)
+    proc = subprocess.run([sys.executable, "-c", TURN_LOOP + body, str(folder)], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# an external controller drives the car off the road and, later, straight on past the turn
+OFF_THE_NETWORK = """
 for _ in range(300):
     traci.simulationStep()
     t, x = traci.simulation.getTime(), plugin.state("ego").state.x
@@ -318,22 +347,7 @@ def test_off_the_network_the_grade_holds_and_clamped_offsets_are_nan(tmp_path):
     grade filter ran to its -0.35 rad clamp and the car braked against a phantom 35 % descent on a flat
     road (5 kN; Hamburg, Monaco). And a position beyond a lane's end, which SUMO clamps to the lane's
     length - 0.1 m, has its lateral offset measured off the lane's end point: not an offset (1.3 m)."""
-    net = _netconvert(tmp_path, """\
-        <node id="a" x="0" y="0"/>
-        <node id="b" x="300" y="0"/>
-        <node id="c" x="300" y="300"/>
-        """, """\
-        <edge id="ab" from="a" to="b" numLanes="1" speed="15"/>
-        <edge id="bc" from="b" to="c" numLanes="1" speed="15"/>
-        """)
-    (tmp_path / "r.rou.xml").write_text(f'<routes>{CAR_TYPE}<route id="r" edges="ab bc"/></routes>')
-    (tmp_path / "c.sumocfg").write_text(
-        f'<configuration><input><net-file value="{net.name}"/><route-files value="r.rou.xml"/></input>'
-        '<time><step-length value="0.1"/></time></configuration>')
-    proc = subprocess.run([sys.executable, "-c", OFF_THE_NETWORK, str(tmp_path)], capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    res = _turn_run(tmp_path, OFF_THE_NETWORK)
     rows, lengths = res["rows"], res["lengths"]
     off = [r for r in rows if r[0] == ""]
     assert len(off) > 20  # both excursions left the network
@@ -348,14 +362,6 @@ def test_off_the_network_the_grade_holds_and_clamped_offsets_are_nan(tmp_path):
 
 # an external controller drives the car off the road, stops it there and hands it back to the driver
 STOPPED_OFF_THE_NETWORK = """
-import json, sys
-folder = sys.argv[1]
-import libsumo as traci, vdm_traffic
-from vdm_traffic.sumo.adapter import sumo_binary
-traci.start([sumo_binary("sumo"), "-c", folder + "/c.sumocfg", "--no-warnings", "true"])
-traci.vehicle.add("ego", "r", depart="0", departSpeed="10")
-plugin = vdm_traffic.DynamicVehicles(traci, {"ego": "midsize-sedan"})
-traci.addStepListener(plugin)
 lanes = []
 while traci.simulation.getMinExpectedNumber() > 0 and traci.simulation.getTime() < 200.0:
     traci.simulationStep()
@@ -377,22 +383,7 @@ def test_a_car_handed_back_standing_off_the_network_creeps_back_onto_its_path(tm
     """Off the network SUMO has no wish for the car (it decays to 0): handed back to the driver standing
     there, the car stood for good (Monaco veh500, seed 3: 217 s after a lane change begun at a short lane's
     end). It creeps on along its path until SUMO has it on a lane again, and drives its route to the end."""
-    net = _netconvert(tmp_path, """\
-        <node id="a" x="0" y="0"/>
-        <node id="b" x="300" y="0"/>
-        <node id="c" x="300" y="300"/>
-        """, """\
-        <edge id="ab" from="a" to="b" numLanes="1" speed="15"/>
-        <edge id="bc" from="b" to="c" numLanes="1" speed="15"/>
-        """)
-    (tmp_path / "r.rou.xml").write_text(f'<routes>{CAR_TYPE}<route id="r" edges="ab bc"/></routes>')
-    (tmp_path / "c.sumocfg").write_text(
-        f'<configuration><input><net-file value="{net.name}"/><route-files value="r.rou.xml"/></input>'
-        '<time><step-length value="0.1"/></time></configuration>')
-    proc = subprocess.run([sys.executable, "-c", STOPPED_OFF_THE_NETWORK, str(tmp_path)], capture_output=True,
-                          text=True, timeout=300, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    res = _turn_run(tmp_path, STOPPED_OFF_THE_NETWORK)
     handed = [(t, lane, v) for t, lane, v in res["lanes"] if 16.0 <= t < 16.15]
     assert handed and handed[0][1] == "" and handed[0][2] < 0.05  # handed back standing off the network
     back = [t for t, lane, _ in res["lanes"] if t > 16.0 and lane]

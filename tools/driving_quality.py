@@ -50,20 +50,14 @@ SHARED_CASES = {
 # `--unseen`: three more passenger cars per real map nobody tuned the driver on, picked by tools/pick_egos.py
 # (departing 60-250 s, route >= 1.2 km: the first, middle and last by departure); simulated seconds =
 # departure + route / 8 m/s + 120 (docs/cosim.md, "Twelve egos nobody tuned on")
-UNSEEN_CASES = {
-    "bologna-0": ("bologna_acosta/acosta.sumocfg", "Costa_12_23", 334.9),
-    "bologna-1": ("bologna_acosta/acosta.sumocfg", "Vittorio_Veneto_2_34", 461.8),
-    "bologna-2": ("bologna_acosta/acosta.sumocfg", "Costa_70_96", 599.1),
-    "hamburg-0": ("hamburg_tavf/hamburg.sumocfg", "PKW336", 348.1),
-    "hamburg-1": ("hamburg_tavf/hamburg.sumocfg", "PKW856", 455.4),
-    "hamburg-2": ("hamburg_tavf/hamburg.sumocfg", "PKW1394", 627.4),
-    "ingolstadt-0": ("resco_ingolstadt21/ingolstadt21.sumocfg", "carIn12858:1", 377.5),
-    "ingolstadt-1": ("resco_ingolstadt21/ingolstadt21.sumocfg", "carIn53503:1", 442.7),
-    "ingolstadt-2": ("resco_ingolstadt21/ingolstadt21.sumocfg", "carIn92360:1", 604.1),
-    "monaco-0": ("most_monaco_3d/most3d.sumocfg", "veh120", 497.8),
-    "monaco-1": ("most_monaco_3d/most3d.sumocfg", "veh312", 658.1),
-    "monaco-2": ("most_monaco_3d/most3d.sumocfg", "veh500", 673.2),
+UNSEEN_EGOS = {  # map: ((ego, simulated seconds), ...)
+    "bologna": (("Costa_12_23", 334.9), ("Vittorio_Veneto_2_34", 461.8), ("Costa_70_96", 599.1)),
+    "hamburg": (("PKW336", 348.1), ("PKW856", 455.4), ("PKW1394", 627.4)),
+    "ingolstadt": (("carIn12858:1", 377.5), ("carIn53503:1", 442.7), ("carIn92360:1", 604.1)),
+    "monaco": (("veh120", 497.8), ("veh312", 658.1), ("veh500", 673.2)),
 }
+UNSEEN_CASES = {f"{m}-{i}": (SHARED_CASES[m][0], ego, duration)  # as SHARED_CASES: name -> (config, ego, s)
+                for m, egos in UNSEEN_EGOS.items() for i, (ego, duration) in enumerate(egos)}
 
 
 def scenarios(only: list[str] | None, shared: bool, work: Path, unseen: bool = False) -> dict[str, Path]:

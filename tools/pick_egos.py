@@ -4,7 +4,7 @@ The rule (docs/cosim.md, "Twelve egos nobody tuned on"): vehicles of vClass pass
 60-250 s after the scenario's begin (their wanted departure), whose route as SUMO has it at insertion
 (so trips count too) is at least 1.2 km long; of those, ordered by departure (then id), the first,
 the middle and the last. The scenario's own ego (tools/driving_quality.SHARED_CASES) is left out.
-Prints the entries of driving_quality.UNSEEN_CASES: simulated seconds = departure + route / 8 m/s
+Prints the entries of driving_quality.UNSEEN_EGOS: simulated seconds = departure + route / 8 m/s
 + 120, at most 900. One SUMO per map, each in its own process (libsumo is one SUMO per process).
 Usage: python tools/pick_egos.py [MAP ...]   (bologna, hamburg, ingolstadt, monaco; default all)
 """
@@ -48,7 +48,7 @@ print(json.dumps(seen))
 """
 
 
-def picks(name: str) -> list[tuple[str, str, float]]:
+def picks(name: str) -> list[tuple[str, float]]:
     config, own_ego, _ = dq.SHARED_CASES[name]
     proc = subprocess.run([sys.executable, "-c", RECORD, str(dq.SHARED / config), str(LOOK)], capture_output=True,
                           text=True, check=True)
@@ -57,7 +57,7 @@ def picks(name: str) -> list[tuple[str, str, float]]:
                    if vclass == "passenger" and DEPART[0] <= depart <= DEPART[1] and length >= MIN_ROUTE
                    and vid != own_ego)
     chosen = [cands[0], cands[len(cands) // 2], cands[-1]] if cands else []
-    return [(vid, config, min(900.0, round(depart + length / 8.0 + 120.0, 1))) for depart, vid, length in chosen]
+    return [(vid, min(900.0, round(depart + length / 8.0 + 120.0, 1))) for depart, vid, length in chosen]
 
 
 def main() -> int:
@@ -68,8 +68,7 @@ def main() -> int:
         if name not in dq.SHARED_CASES:
             print(f"pick_egos: unknown map {name!r} (one of {', '.join(dq.SHARED_CASES)})", file=sys.stderr)
             return 2
-        for i, (vid, config, duration) in enumerate(picks(name)):
-            print(f'    "{name}-{i}": ("{config}", "{vid}", {duration}),')
+        print(f'    "{name}": (' + ", ".join(f'("{vid}", {duration})' for vid, duration in picks(name)) + "),")
     return 0
 
 

@@ -185,18 +185,16 @@ def plan(net: PlanNetwork, ego_id: str, route: Sequence[str], reading: EgoReadin
         # few centimetres each time the leader rolls a little (0.1 m/s for a step: a throttle pulse, then
         # the brake again; Hamburg's queues, 2.6 pedal switches per minute); a driver waits for room
         v_target, rate = 0.0, False
-    if lc is not None and v_target < CREEP_SPEED and _may_creep(net, reading, path, memory):
+    if v_target < CREEP_SPEED and (lc is not None and _may_creep(net, reading, path, memory) or (
+            v_target <= vx and not reading.lane and path.length - memory.s > CREEP_ROOM)):
         # SUMO holds a car at its lane's end until it has changed lanes (at once, for SUMO); a change
         # that progresses with distance needs the car to roll: creep on along the target lane's path,
-        # so SUMO moves it over at mid-change
-        v_target, rate = min(CREEP_SPEED, vx + cf_accel * dt), False
-    if v_target < CREEP_SPEED and v_target <= vx and not reading.lane and path.length - memory.s > CREEP_ROOM:
-        # off the network SUMO's wish may decay to 0 (Monaco veh500, seed 3, stood 217 s off the network after a
-        # lane change begun at a short lane's end): the car creeps on along its path until SUMO has it on a lane
-        # again (not where SUMO still accelerates it: a rate there, as anywhere)
+        # so SUMO moves it over at mid-change. And off the network SUMO's wish may decay to 0 (Monaco
+        # veh500, seed 3, stood 217 s there after a change begun at a short lane's end): creep on along the
+        # path until SUMO has the car on a lane again (not where SUMO still accelerates it: a rate there)
         v_target, rate = min(CREEP_SPEED, vx + cf_accel * dt), False
     followed = (leader, leader_speed, gap)
-    if len(leader_then) > 2 and leader_then[0] and leader != leader_then[0] and reading.lane not in path.lanes:
+    if leader_then[0] and leader != leader_then[0] and reading.lane not in path.lanes:
         # SUMO has the car on a lane its path does not take (a lane split in a junction: both internal lanes
         # start where the car is, SUMO takes the first), so its leader there is not the car's: the one last
         # followed is kept, at its gap dead-reckoned, until SUMO has the car on its path again (Ingolstadt,
