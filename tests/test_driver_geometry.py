@@ -87,6 +87,8 @@ def test_driving_quality_tool_prints_a_row_per_scenario():
     cells = rows[0].split(" | ")
     assert float(cells[2]) == pytest.approx(1.0, abs=0.1)  # travel time dynamic / kinematic
     assert cells[-1] == "arrived/arrived"
+    # then the bounds of issue 8 over the runs (tests/test_driving_quality_tool.py: the counts)
+    assert any(line.startswith("pedal/min_dyn (<= 10): mean ") for line in proc.stdout.splitlines())
     # --seeds: once per SUMO seed (the figures move with the traffic's draws)
     proc = subprocess.run([sys.executable, str(ROOT / "tools" / "driving_quality.py"), "--only", "roundabout",
                            "--no-shared", "--seeds", "3", "4"], capture_output=True, text=True, cwd=ROOT, timeout=600)

@@ -20,8 +20,15 @@ present, the real maps of tests/test_shared_scenarios.py, each in both modes thr
   lc / rev    lane changes (same-edge lane index changes) / A->B->A reversals within 30 s
   off_rms/max lateral offset from SUMO's lane centre (summary metrics: outside lane changes and junctions)
 
+After the table: per bounded column (BOUNDS, issue 8's "Done when") the mean and largest value over
+the runs and the runs outside the bound; with --against OLD.json (the --json of an earlier
+invocation) the same before -> after over the runs both have, and per run the bounded figures that
+moved. One run's pedal switches and travel time move by a switch per minute and more with the
+moment the ego meets a light (every later light and queue moves with it): judge a change on the
+counts over seeds, not on one run.
+
 Usage: python tools/driving_quality.py [--only NAME ...] [--no-shared] [--unseen] [--seeds N ...] [--keep DIR]
-       [--json FILE]
+       [--json FILE] [--against OLD.json]
 (--seeds: each scenario once per SUMO seed, instead of its own; the figures move with the traffic's
 draws, so a change is judged over several.)
 """
@@ -58,6 +65,58 @@ UNSEEN_EGOS = {  # map: ((ego, simulated seconds), ...)
 }
 UNSEEN_CASES = {f"{m}-{i}": (SHARED_CASES[m][0], ego, duration)  # as SHARED_CASES: name -> (config, ego, s)
                 for m, egos in UNSEEN_EGOS.items() for i, (ego, duration) in enumerate(egos)}
+
+
+# issue 8's bounds on the dynamic ego (docs/cosim.md, "Measured"): JSON key -> largest value within it
+BOUNDS = {"tt_ratio": 1.05, "hard_brk_dyn": 0, "ay_p99_dyn": 4.0, "ay_excess_dyn": 0.5, "jerk_rms_dyn": 5.0,
+          "pedal/min_dyn": 10.0, "off_rms": 0.25, "off_max": 0.8, "collisions": 0}
+
+
+def _value(row: dict, key: str) -> float | None:
+    v = row.get(key)
+    return float(v) if isinstance(v, (int, float)) and v == v else None  # (None and nan: not measured)
+
+
+def bound_summary(rows: list[dict]) -> list[str]:
+    """Per BOUNDS key: mean and largest over the rows that have it, and the runs outside the bound; then the
+    runs whose dynamic ego did not arrive."""
+    lines = []
+    for key, bound in BOUNDS.items():
+        values = [(r["scenario"], v) for r in rows if (v := _value(r, key)) is not None]
+        if not values:
+            continue
+        over = [f"{name} {v:.3g}" for name, v in values if v > bound + 1e-9]
+        mean = sum(v for _, v in values) / len(values)
+        lines.append(f"{key} (<= {bound:g}): mean {mean:.3f}, max {max(v for _, v in values):.3f}; "
+                     f"outside {len(over)} of {len(values)}" + (f": {', '.join(over)}" if over else ""))
+    stuck = [f"{r['scenario']} {r.get('end')}" for r in rows if not str(r.get("end", "")).startswith("arrived")]
+    lines.append(f"not arrived (dynamic): {len(stuck)} of {len(rows)}" + (f": {', '.join(stuck)}" if stuck else ""))
+    return lines
+
+
+def compare(old: list[dict], new: list[dict]) -> list[str]:
+    """Before -> after over the runs (scenario names, seeds included) both lists have: per BOUNDS key the
+    mean and the count outside the bound, then per run the bounded figures that moved by more than 1 %."""
+    before = {r["scenario"]: r for r in old}
+    common = [r for r in new if r["scenario"] in before]
+    lines = [f"against the earlier rows: {len(common)} runs in both"]
+    for key, bound in BOUNDS.items():
+        pairs = [(a, b) for r in common
+                 if (a := _value(before[r["scenario"]], key)) is not None and (b := _value(r, key)) is not None]
+        if pairs:
+            mean_a, mean_b = (sum(p[i] for p in pairs) / len(pairs) for i in (0, 1))
+            out_a, out_b = (sum(p[i] > bound + 1e-9 for p in pairs) for i in (0, 1))
+            lines.append(f"{key}: mean {mean_a:.3f} -> {mean_b:.3f}, outside the bound {out_a} -> {out_b}")
+    for r in common:
+        o = before[r["scenario"]]
+        moved = [f"{key} {a:.3g} -> {b:.3g}" for key in BOUNDS
+                 if (a := _value(o, key)) is not None and (b := _value(r, key)) is not None
+                 and abs(b - a) > 0.01 * max(abs(a), 1e-9)]
+        if o.get("end") != r.get("end"):
+            moved.append(f"end {o.get('end')} -> {r.get('end')}")
+        if moved:
+            lines.append(f"  {r['scenario']}: {', '.join(moved)}")
+    return lines
 
 
 def scenarios(only: list[str] | None, shared: bool, work: Path, unseen: bool = False) -> dict[str, Path]:
@@ -207,7 +266,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", nargs="+", type=int, help="run each scenario with each of these SUMO seeds")
     ap.add_argument("--keep", type=Path, help="keep the runs in this directory")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON")
+    ap.add_argument("--against", type=Path, help="the --json of an earlier invocation: print before -> after")
     args = ap.parse_args(argv)
+    earlier = None
+    if args.against:  # read first: a bad file fails before an hour of runs, not after
+        try:
+            earlier = json.loads(args.against.read_text())
+            if not (isinstance(earlier, list) and all(isinstance(r, dict) and "scenario" in r for r in earlier)):
+                raise ValueError("not a list of driving-quality rows")
+        except (OSError, ValueError) as err:
+            print(f"error: --against {args.against}: {err}", file=sys.stderr)
+            return 2
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if args.keep:
@@ -229,6 +298,9 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 cells.append(fmt(r.get(h)))
         print(" | ".join(cells))
+    print("\n".join(bound_summary(rows)))
+    if earlier is not None:
+        print("\n".join(compare(earlier, rows)))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1, default=str))
     return 0
