@@ -270,14 +270,17 @@ def test_source_is_a_function_of_the_vehicle_only():
 
 @pytest.mark.sumo
 @needs_cc
-def test_cosimulation_rows_are_identical_with_either_kernel(tmp_path, monkeypatch):
+@pytest.mark.parametrize("scenario, duration", [("highway_merge", "100"), ("hilly_rural", "120")])
+def test_cosimulation_rows_are_identical_with_either_kernel(tmp_path, monkeypatch, scenario, duration):
+    """VDM_TRAFFIC_KERNEL=c runs the C vehicle kernel and the C drive() (driver/cdrive.py), =python both in
+    Python: the rows are the same (hilly_rural at 115.7 s caught a C compiler's pow(a, 2.0) -> a * a)."""
     monkeypatch.setenv("VDM_TRAFFIC_CACHE_DIR", str(tmp_path / "cache"))
     runs = {}
     for choice in ("python", "c"):
         monkeypatch.setenv("VDM_TRAFFIC_KERNEL", choice)
-        summary = run_scenario(SHIPPED / "highway_merge" / "scenario.toml", tmp_path / choice, "--duration", "100")
+        summary = run_scenario(SHIPPED / scenario / "scenario.toml", tmp_path / choice, "--duration", duration)
         runs[choice] = (summary["egos"], trajectory(tmp_path / choice))
-    assert list((tmp_path / "cache").glob("vdm_kernel_*"))  # the c run built its kernel
+    assert len(list((tmp_path / "cache").glob("vdm_kernel_*"))) == 2  # the c run built its two extensions
     (egos_py, rows_py), (egos_c, rows_c) = runs["python"], runs["c"]
     assert egos_py == egos_c and egos_py["ego"]["rows"] > 300
     assert rows_py.keys() == rows_c.keys()

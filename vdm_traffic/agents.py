@@ -18,7 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive, drive_settings
+from vdm_traffic.driver.cdrive import control_function
+from vdm_traffic.driver.driver import DriverConfig, DriverMemory, delay_line_for, drive_settings
 from vdm_traffic.driver.planner import plan, plan_settings
 from vdm_traffic.driver.speed_profile import cog_curvature
 from vdm_traffic.driver.sumo_wish import LAND_AHEAD, allowed_speed
@@ -158,7 +159,7 @@ class DynamicEgo(_Agent):
         self.control_steps = substeps(dt, driver.control_period)  # driver decisions per SUMO step
         self.step_vehicle = stepper(self.mp, dt / self.control_steps, driver.max_substep)
         self._drive_settings = drive_settings(driver, self.mp, self.k_us)  # plan's and drive's reads, once
-        self._plan_settings = plan_settings(driver, self.mp)
+        self._plan_settings, self._drive = plan_settings(driver, self.mp), control_function()  # drive: C if it builds
         self._width = vehicle.width  # m (a pydantic field: read once)
         self.controls, self.memory, self.path = Controls(0.0, 0.0, 0.0), DriverMemory(), None
         self.external: Controls | None = None  # set_controls: replaces the driver for the coming step
@@ -248,9 +249,9 @@ class DynamicEgo(_Agent):
             c = self.controls = self.external
             self.memory = self.memory._replace(throttle=c.throttle, brake=c.brake, steer=c.steer)
             return
-        self.controls, self.memory, _ = drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path,
-                                              self.memory, self.mp, self.road, self.cfg, self.k_us, h, self.delay_line,
-                                              self.follow_rate, self._drive_settings, self.coast)
+        self.controls, self.memory, _ = self._drive(t + j * h, self.state, self.v_target, self.dt - j * h, self.path,
+                                                    self.memory, self.mp, self.road, self.cfg, self.k_us, h,
+                                                    self.delay_line, self.follow_rate, self._drive_settings, self.coast)
 
     def begin_step(self) -> None:
         self._step_start = (self.state, self.forces, self.controls, self.memory)
@@ -259,9 +260,9 @@ class DynamicEgo(_Agent):
         state, road = self.state, self.road
         self._step_start = (state, self.forces, self.controls, self.memory)  # begin_step inline
         if self.control_steps == 1 and self.external is None:  # the default: decide(t, 0) inline (t + 0 h is t, h dt)
-            self.controls, self.memory, _ = drive(t, state, self.v_target, self.dt, self.path, self.memory, self.mp,
-                                                  road, self.cfg, self.k_us, self.dt, self.delay_line,
-                                                  self.follow_rate, self._drive_settings, self.coast)
+            self.controls, self.memory, _ = self._drive(t, state, self.v_target, self.dt, self.path, self.memory,
+                                                        self.mp, road, self.cfg, self.k_us, self.dt, self.delay_line,
+                                                        self.follow_rate, self._drive_settings, self.coast)
             self.state, self.forces = self.step_vehicle(state, self.controls, road)
         else:
             for j in range(self.control_steps):

@@ -1,8 +1,10 @@
-"""Which float kernel a vehicle runs: the C one (`ckernel`) when it can be built, else the Python one (`codegen`).
+"""Which float kernel a vehicle runs: the C one (`ckernel`) when it can be built, else the Python one (`codegen`);
+and the same choice for the driver's control period (`driver.cdrive`, `choose_kernel`).
 
-Both are emitted from the same trace of the generic physics and give bit-identical results
-(tests/test_ckernel.py); the C kernel costs ~1 us per call instead of ~9 us (warm). The
-environment variable VDM_TRAFFIC_KERNEL chooses:
+Both vehicle kernels are emitted from the same trace of the generic physics and give bit-identical results
+(tests/test_ckernel.py); the C kernel costs ~1 us per call instead of ~9 us (warm). The C driver mirrors
+`driver.drive` bit for bit (tests/test_cdrive.py). The environment variable VDM_TRAFFIC_KERNEL chooses,
+for both:
     auto (default)  the C kernel; if it cannot be built (no compiler, no Python headers, a compile
                     or load error) the Python kernel, with one warning per process naming the reason
     python          the Python kernel, never compiling
@@ -28,10 +30,10 @@ KERNEL_CHOICES = ("auto", "python", "c")
 _BY_ID: tuple[dict[int, tuple[ModelParams, Callable]], ...] = ({}, {}, {}, {})  # dynamic, kinematic; packed alike
 _BY_VALUE: dict[tuple[ModelParams, bool, bool], Callable] = {}
 CACHE_SIZE = 256  # kernels per cache; the oldest is dropped beyond this
-# auto: why the C kernel cannot be built in this process (not retried: each attempt would run the compiler);
-# whether the one warning was given
-_unavailable: list[str] = []
-_warned: list[bool] = []
+# auto: why a C kernel ("vehicle", "driver") cannot be built in this process (not retried: each attempt would
+# run the compiler); whether its one warning was given
+_unavailable: dict[str, str] = {}
+_warned: dict[str, bool] = {}
 
 
 def kernel_choice() -> str:
@@ -45,22 +47,30 @@ def kernel_choice() -> str:
 def build_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
                  ) -> Callable[..., tuple[VehicleState, Forces]]:
     """A new kernel of the kind VDM_TRAFFIC_KERNEL asks for (no in-memory cache)."""
+    return choose_kernel(lambda: c_kernel(params, kinematic, packed),
+                         lambda: compile_kernel(params, kinematic, packed), "vehicle", built=True)
+
+
+def choose_kernel(build_c: Callable[[], Callable], python: Callable, what: str, built: bool = False) -> Callable:
+    """`build_c()` or the Python form, as VDM_TRAFFIC_KERNEL asks (see the module doc): `what` names the
+    kernel ("vehicle", "driver") in the one warning and the error; `built`: `python` is a builder of the
+    Python form, not the form itself. A C build that failed is not retried in this process."""
     choice = kernel_choice()
-    if choice == "c" or (choice == "auto" and not _unavailable):
+    if choice == "c" or (choice == "auto" and what not in _unavailable):
         try:
-            return c_kernel(params, kinematic, packed)
+            return build_c()
         except Exception as err:  # BuildError says why; anything else is a defect, reported the same way
             reason = str(err) if isinstance(err, BuildError) else f"{type(err).__name__}: {err}"
             if choice == "c":
-                raise InputError(f"{ENV_KERNEL}=c: the C vehicle kernel cannot be built: {reason}") from None
+                raise InputError(f"{ENV_KERNEL}=c: the C {what} kernel cannot be built: {reason}") from None
             if not isinstance(err, Unsupported):  # Unsupported: this vehicle's trace only, others may compile
-                _unavailable.append(reason)
-            if not _warned:
-                _warned.append(True)
-                warnings.warn(f"vdm_traffic: the C vehicle kernel is unavailable ({reason}); running the Python "
+                _unavailable[what] = reason
+            if what not in _warned:
+                _warned[what] = True
+                warnings.warn(f"vdm_traffic: the C {what} kernel is unavailable ({reason}); running the Python "
                               f"kernel (same results, slower; {ENV_KERNEL}=python says nothing)", RuntimeWarning,
                               stacklevel=3)
-    return compile_kernel(params, kinematic, packed)
+    return python() if built else python
 
 
 def _bounded_put(cache: dict, key: Any, value: Any) -> None:
