@@ -94,7 +94,8 @@ def test_sumo_error_ends_cleanly_with_reason(tmp_path):
 
 # a real signal at a known point: the run sends it to itself there (no sleeps, no races)
 _SIGNAL_AT = """
-import os, sys
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal (a background job inherits SIG_IGN)
 import vdm_traffic.outputs as O
 import vdm_traffic.plugin as P
 from vdm_traffic.cli import main

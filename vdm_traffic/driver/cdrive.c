@@ -138,15 +138,18 @@ static int item(PyObject *list, Py_ssize_t i, double *out) {  /* list[i] for 0 <
     *out = PyFloat_AS_DOUBLE(o);
     return 1;
 }
+static void path_release(Path *p) {
+    Py_CLEAR(p->xs); Py_CLEAR(p->ys); Py_CLEAR(p->s); Py_CLEAR(p->heading); Py_CLEAR(p->curvature);
+}
+/* the path's lists, owned until path_release (an attribute may be computed, not stored) */
 static int path_lists(PyObject *path, Path *p) {
     PyObject **slots[] = {&p->xs, &p->ys, &p->s, &p->heading, &p->curvature};
     PyObject *names[] = {n_xs, n_ys, n_s, n_heading, n_curvature};
     for (int i = 0; i < 5; i++) {
         PyObject *v = PyObject_GetAttr(path, names[i]);
         if (!v) { PyErr_Clear(); return 0; }
-        Py_DECREF(v);  /* the path holds it */
-        if (!PyList_CheckExact(v)) return 0;
         *slots[i] = v;
+        if (!PyList_CheckExact(v)) return 0;
     }
     p->n = PyList_GET_SIZE(p->xs);
     return p->n >= 2 && PyList_GET_SIZE(p->ys) == p->n && PyList_GET_SIZE(p->s) == p->n
@@ -355,6 +358,15 @@ fail:
 }
 static PyObject *kept(PyObject *o) { Py_INCREF(o); return o; }
 
+/* what drive() reads of its arguments, as C values */
+typedef struct {
+    double x, y, yaw, vx, yaw_rate, v_target, time_to_target, k_us, dt, grade;
+    double lon_integral, lat_integral, throttle, brake, steer, s, accel_before, accel_ff;
+    long gear, hint;
+    int braking, curve_limited, follow_rate, coast;
+} In;
+static PyObject *drive_on(const Consts *c, const Path *p, PyObject **m, In in);
+
 /* driver.drive: the Actuation, or NULL with no error set when it is not the C's case */
 static PyObject *drive_c(PyObject *const *a) {
     PyObject *state = a[1], *path = a[4], *memory = a[5], *settings = a[13];
@@ -366,33 +378,48 @@ static PyObject *drive_c(PyObject *const *a) {
     if (m[7] != Py_None || !PyLong_CheckExact(m[5])) return NULL;  /* a lane change in progress; no hint */
     Consts *c = consts(settings, a[6]);
     if (!c) return NULL;
-    double x, y, yaw, vx, yaw_rate, v_target, time_to_target, k_us, dt, grade;
-    double lon_integral, lat_integral, throttle, brake, steer, s, accel_before, accel_ff;
+    In in;
     PyObject **st = &PyTuple_GET_ITEM(state, 0);
-    if (!num(st[0], &x) || !num(st[1], &y) || !num(st[2], &yaw) || !num(st[3], &vx) || !num(st[5], &yaw_rate)
-            || !PyLong_CheckExact(st[6]) || !num(a[2], &v_target) || !num(a[3], &time_to_target)
-            || !num(a[9], &k_us) || !num(a[10], &dt))
+    if (!num(st[0], &in.x) || !num(st[1], &in.y) || !num(st[2], &in.yaw) || !num(st[3], &in.vx)
+            || !num(st[5], &in.yaw_rate) || !PyLong_CheckExact(st[6]) || !num(a[2], &in.v_target)
+            || !num(a[3], &in.time_to_target) || !num(a[9], &in.k_us) || !num(a[10], &in.dt))
         return NULL;
-    long gear = PyLong_AsLong(st[6]);
-    if (gear == -1 && PyErr_Occurred()) { PyErr_Clear(); return NULL; }
-    if (!attr_num(a[7], n_grade, &grade)) return NULL;
-    if (!num(m[0], &lon_integral) || !num(m[1], &lat_integral) || !num(m[2], &throttle) || !num(m[3], &brake)
-            || !num(m[4], &steer) || !num(m[6], &s) || !num(m[11], &accel_before) || !num(m[14], &accel_ff)
-            || !PyBool_Check(m[13]))
+    in.gear = PyLong_AsLong(st[6]);
+    if (in.gear == -1 && PyErr_Occurred()) { PyErr_Clear(); return NULL; }
+    if (!attr_num(a[7], n_grade, &in.grade)) return NULL;
+    if (!num(m[0], &in.lon_integral) || !num(m[1], &in.lat_integral) || !num(m[2], &in.throttle)
+            || !num(m[3], &in.brake) || !num(m[4], &in.steer) || !num(m[6], &in.s) || !num(m[11], &in.accel_before)
+            || !num(m[14], &in.accel_ff) || !PyBool_Check(m[13]))
         return NULL;
-    long hint = PyLong_AsLong(m[5]);
-    if (hint == -1 && PyErr_Occurred()) { PyErr_Clear(); return NULL; }
-    int braking = m[13] == Py_True;
-    int curve_limited = PyObject_IsTrue(m[17]), follow_rate = PyObject_IsTrue(a[12]), coast = PyObject_IsTrue(a[14]);
-    if (curve_limited < 0 || follow_rate < 0 || coast < 0) { PyErr_Clear(); return NULL; }
-    Path p;
-    if (!path_lists(path, &p) || !node_hint(&p, s + vx * dt, &hint)) return NULL;
+    in.hint = PyLong_AsLong(m[5]);
+    if (in.hint == -1 && PyErr_Occurred()) { PyErr_Clear(); return NULL; }
+    in.braking = m[13] == Py_True;
+    in.curve_limited = PyObject_IsTrue(m[17]);
+    in.follow_rate = PyObject_IsTrue(a[12]);
+    in.coast = PyObject_IsTrue(a[14]);
+    if (in.curve_limited < 0 || in.follow_rate < 0 || in.coast < 0) { PyErr_Clear(); return NULL; }
+    Path p = {NULL, NULL, NULL, NULL, NULL, 0, 0.0, 0.0};
+    PyObject *result = NULL;
+    if (path_lists(path, &p) && node_hint(&p, in.s + in.vx * in.dt, &in.hint))
+        result = drive_on(c, &p, m, in);
+    path_release(&p);
+    return result;
+}
+
+/* drive_c's arithmetic on what it read (NULL with no error: not the C's case) */
+static PyObject *drive_on(const Consts *c, const Path *p, PyObject **m, In in) {
+    double x = in.x, y = in.y, yaw = in.yaw, vx = in.vx, yaw_rate = in.yaw_rate, v_target = in.v_target,
+        time_to_target = in.time_to_target, k_us = in.k_us, dt = in.dt, grade = in.grade,
+        lon_integral = in.lon_integral, lat_integral = in.lat_integral, throttle = in.throttle, brake = in.brake,
+        steer = in.steer, s, accel_before = in.accel_before, accel_ff = in.accel_ff;
+    long gear = in.gear;
+    int braking = in.braking, curve_limited = in.curve_limited, follow_rate = in.follow_rate, coast = in.coast;
     if (!isfinite(yaw)) return NULL;  /* math.cos/sin of inf: ValueError */
     double d = c->d, offset, heading, kappa;
     long segment;
-    if (!project(&p, x + d * py_cos(yaw), y + d * py_sin(yaw), hint, &s, &offset, &segment)) return NULL;
+    if (!project(p, x + d * py_cos(yaw), y + d * py_sin(yaw), in.hint, &s, &offset, &segment)) return NULL;
     double s_ahead = s + vx * c->preview_time;
-    if (!grid(&p, p.heading, s, &heading) || !grid(&p, p.curvature, s_ahead, &kappa)) return NULL;
+    if (!grid(p, p->heading, s, &heading) || !grid(p, p->curvature, s_ahead, &kappa)) return NULL;
     double turned = yaw - heading;
     if (isinf(turned)) return NULL;  /* math.remainder(inf, .): ValueError */
     double heading_error = isnan(turned) ? turned : remainder_py(turned, 2.0 * M_PI);
