@@ -19,6 +19,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cosim_helpers import ROOT, SHIPPED, run_scenario, trajectory
@@ -235,17 +236,59 @@ def child(env, preset="electric-sedan"):
     return json.loads(proc.stdout)
 
 
+def _cached(directory: Path) -> tuple[int, int, int]:
+    """(extensions, index files, anything else) in a kernel cache directory."""
+    names = [p.name for p in directory.iterdir()]
+    kernels_ = sum(n.startswith("vdm_kernel_") for n in names)
+    indices = sum(n.startswith("vdm_index_") for n in names)
+    return kernels_, indices, len(names) - kernels_ - indices
+
+
 @needs_cc
 def test_disk_cache_is_loaded_in_a_fresh_process_without_compiling(tmp_path):
     env = {"VDM_TRAFFIC_CACHE_DIR": str(tmp_path / "cache"), "VDM_TRAFFIC_KERNEL": "c"}
     first, second = child(env), child(env)
-    assert (first["compiled"], first["loaded"]) == (1, 1) and first["seconds"] > 0.0  # (no bound on the time)
-    assert (second["compiled"], second["loaded"]) == (0, 1) and second["result"] == first["result"]
-    files = list((tmp_path / "cache").iterdir())
-    assert len(files) == 1 and files[0].name.startswith("vdm_kernel_")  # no temporary left behind
+    assert (first["compiled"], first["loaded"], first["indexed"]) == (1, 1, 0) and first["seconds"] > 0.0
+    # the second process neither compiles nor generates the source: the index names the extension
+    assert (second["compiled"], second["loaded"], second["indexed"]) == (0, 1, 1)
+    assert second["result"] == first["result"]
+    assert _cached(tmp_path / "cache") == (1, 1, 0)  # no temporary left behind
     # another compiler command is another file: a stale build is never loaded
     third = child({**env, "CC": "cc -g0"})
-    assert third["compiled"] == 1 and len(list((tmp_path / "cache").iterdir())) == 2
+    assert third["compiled"] == 1 and third["indexed"] == 0 and _cached(tmp_path / "cache") == (2, 2, 0)
+
+
+@needs_cc
+def test_a_stale_or_damaged_index_is_rebuilt(fresh):
+    mp = VEHICLES["compact-hatchback"]
+    cache = fresh / "cache"
+    c_kernel(mp)
+    (index,) = cache.glob("vdm_index_*")
+    for text in ("vdm_kernel_0000", "not a module name\n", ""):  # a pruned extension's name, garbage, empty
+        index.write_text(text)
+        cbuild._MODULES.clear()
+        indexed = cbuild.STATS["indexed"]
+        kernel = c_kernel(mp, packed=True)
+        assert cbuild.STATS["indexed"] == indexed and index.read_text().startswith("vdm_kernel_")
+        assert kernel(5, 0.02, (0.0, 0.0, 0.1, 10.0, 0.0, 0.01, 0), (0.3, 0.0, 0.05), (0.0, 0.0, 0.0))
+
+
+def test_the_index_key_says_what_the_source_depends_on(tmp_path):
+    from vdm_traffic.vehicle import ckernel
+    mp = VEHICLES["midsize-sedan"]
+    key = ckernel.kernel_key(mp, False)
+    assert key is not None and key == ckernel.kernel_key(compile_params(load_preset("midsize-sedan")), False)
+    assert ckernel.kernel_key(mp, True) != key
+    assert ckernel.kernel_key(mp._replace(mass=mp.mass + 1e-9), False) != key  # exact: repr of the floats
+    assert ckernel.kernel_key(mp._replace(mass=np.float64(mp.mass)), False) is None  # not plain: no index
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "a.py").write_text("x = 1\n")
+    before = cbuild.code_digest(package)
+    (package / "a.py").write_text("x = 2\n")
+    cbuild.code_digest.cache_clear()
+    assert cbuild.code_digest(package) != before  # any edit of the package: another key
+    cbuild.code_digest.cache_clear()
 
 
 @needs_cc
@@ -254,7 +297,7 @@ def test_concurrent_builds_and_an_unwritable_cache(tmp_path):
     procs = [subprocess.Popen([sys.executable, "-c", CHILD, "suv"], stdout=subprocess.PIPE, text=True, env=env,
                               cwd=ROOT) for _ in range(2)]  # two batch workers compiling the same kernel at once
     results = [json.loads(p.communicate(timeout=120)[0]) for p in procs]
-    assert results[0]["result"] == results[1]["result"] and len(list((tmp_path / "shared").iterdir())) == 1
+    assert results[0]["result"] == results[1]["result"] and _cached(tmp_path / "shared") == (1, 1, 0)
     (tmp_path / "file").write_text("")
     unwritable = child({"VDM_TRAFFIC_CACHE_DIR": str(tmp_path / "file" / "cache"), "VDM_TRAFFIC_KERNEL": "c"}, "suv")
     assert not unwritable["python"] and unwritable["compiled"] == 1 and unwritable["result"] == results[0]["result"]

@@ -18,9 +18,10 @@ directly as instances of those classes (`_bind` passes them once at load).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any, Callable
 
-from vdm_traffic.vehicle.cbuild import NAME_MARK, BuildError, load_extension
+from vdm_traffic.vehicle.cbuild import NAME_MARK, BuildError, code_digest, load_extension, load_keyed, plain
 from vdm_traffic.vehicle.codegen import (_TEMPLATES, INVARIANT_INPUTS, START_NAMES, STATE_NAMES, Sym, Trace, _Emitter,
                                         trace)
 from vdm_traffic.vehicle.integrate import HOLD_TIME
@@ -198,6 +199,14 @@ def c_source(params: ModelParams, kinematic: bool = False) -> str:
     return "\n".join([_RUNTIME, *em.tables(), "", *core, _wrappers()]) + "\n"
 
 
+def kernel_key(params: ModelParams, kinematic: bool) -> str | None:
+    """What `c_source(params, kinematic)` depends on, as one string for `cbuild.load_keyed`: the parameters'
+    repr (exact for floats) and the code of this package, whose functions the trace runs; None when a
+    parameter is not a plain number, string or tuple of them (a repr that may round)."""
+    digest = code_digest(Path(__file__).parent)
+    return f"{digest}\0{kinematic}\0{params!r}" if digest is not None and plain(params) else None
+
+
 def _box(em: _CEmitter, value: Any) -> str:
     kind = em.kind(value)
     ref = em.ref(value, em.names)
@@ -208,7 +217,9 @@ def c_kernel(params: ModelParams, kinematic: bool = False, packed: bool = False
              ) -> Callable[..., tuple[VehicleState, Forces]]:
     """The C kernel of one vehicle (compiled on first use, then loaded from the disk cache, `cbuild`);
     the same calling convention as `codegen.compile_kernel`. Raises BuildError when it cannot be built."""
-    module = load_extension(c_source(params, kinematic))
+    key = kernel_key(params, kinematic)
+    module = (load_extension(c_source(params, kinematic)) if key is None
+              else load_keyed(key, lambda: c_source(params, kinematic)))
     module._bind(VehicleState, Forces)
     return module.step_packed if packed else module.step
 
