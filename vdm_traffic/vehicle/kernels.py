@@ -6,7 +6,8 @@ Both vehicle kernels are emitted from the same trace of the generic physics and 
 `driver.drive` bit for bit (tests/test_cdrive.py). The environment variable VDM_TRAFFIC_KERNEL chooses,
 for both:
     auto (default)  the C kernel; if it cannot be built (no compiler, no Python headers, a compile
-                    or load error) the Python kernel, with one warning per process naming the reason
+                    or load error) the Python kernel, with one warning per process and kernel (vehicle,
+                    driver) naming the reason
     python          the Python kernel, never compiling
     c               the C kernel, or a one-line InputError saying why it cannot be built
 Kernels are cached per vehicle in memory here, and the compiled C extension on disk (`cbuild`).
