@@ -5,6 +5,7 @@
 #include <Python.h>
 #include <float.h>
 #include <math.h>
+@SHARED@  /* cbuild.C_SHARED: k_bisect, k_new */
 
 #define COAST_MIN_SPEED @COAST_MIN_SPEED@
 #define LOW_SPEED_PEDAL_BAND @LOW_SPEED_PEDAL_BAND@
@@ -274,13 +275,6 @@ static double shaped_demand(double accel, double reach, double time_constant, do
     return accel >= 0.0 ? shaped : -shaped;
 }
 
-/* bisect.bisect_right on a table */
-static long bisect_right(const Table *t, double x) {
-    long lo = 0, hi = (long)t->n;
-    while (lo < hi) { long mid = (lo + hi) / 2; if (x < t->v[mid]) hi = mid; else lo = mid + 1; }
-    return lo;
-}
-
 typedef struct { double throttle, brake, integral, accel; int braking; } Lon;
 /* longitudinal.longitudinal_command with GainValues and a PedalMap (inverse.pedal_forces, pedals_for_force) */
 static int longitudinal(const Consts *c, double v, double v_target, double accel_target, long gear, double integral,
@@ -304,10 +298,10 @@ static int longitudinal(const Consts *c, double v, double v_target, double accel
     const Table *T = c->tables;
     if (!at(&T[0], gear, &ratio) || c->rw == 0.0) return 0;
     double omega = ratio * v / c->rw;
-    long i = bisect_right(&T[3], omega) - 1;
+    long i = k_bisect(T[3].v, (long)T[3].n, omega) - 1;
     if (!at(&T[1], gear, &gd) || !at(&T[4], i, &t0) || !at(&T[5], i, &s0) || !at(&T[3], i, &w0)) return 0;
     double drag = gd * (t0 + s0 * (omega - w0));
-    i = bisect_right(&T[6], omega) - 1;
+    i = k_bisect(T[6].v, (long)T[6].n, omega) - 1;
     if (!at(&T[2], gear, &gf) || !at(&T[7], i, &t0) || !at(&T[8], i, &s0) || !at(&T[6], i, &w0)) return 0;
     double full = gf * (t0 + s0 * (omega - w0));
     double mass = c->pm_mass;
@@ -346,16 +340,6 @@ static int longitudinal(const Consts *c, double v, double v_target, double accel
     return 1;
 }
 
-static PyObject *new_tuple(PyTypeObject *type, PyObject **items, Py_ssize_t n) {
-    for (Py_ssize_t i = 0; i < n; i++) if (!items[i]) goto fail;
-    PyObject *t = type->tp_alloc(type, n);  /* as tuple's own subtype new does */
-    if (!t) goto fail;
-    for (Py_ssize_t i = 0; i < n; i++) PyTuple_SET_ITEM(t, i, items[i]);
-    return t;
-fail:
-    for (Py_ssize_t i = 0; i < n; i++) Py_XDECREF(items[i]);
-    return NULL;
-}
 static PyObject *kept(PyObject *o) { Py_INCREF(o); return o; }
 
 /* what drive() reads of its arguments, as C values */
@@ -482,9 +466,9 @@ static PyObject *drive_on(const Consts *c, const Path *p, PyObject **m, In in) {
         kept(m[15]), kept(m[16]), kept(m[17]), kept(m[18])};
     Py_XINCREF(th); Py_XINCREF(br); Py_XINCREF(sr);
     PyObject *controls_items[3] = {th, br, sr};
-    PyObject *out[3] = {new_tuple(Controls_T, controls_items, 3), new_tuple(Memory_T, mem, N_MEMORY),
+    PyObject *out[3] = {k_new(Controls_T, controls_items, 3), k_new(Memory_T, mem, N_MEMORY),
                         PyFloat_FromDouble(offset)};
-    PyObject *result = new_tuple(Actuation_T, out, 3);
+    PyObject *result = k_new(Actuation_T, out, 3);
     return result ? result : (PyErr_Occurred() ? NULL : PyErr_NoMemory());
 }
 

@@ -24,7 +24,7 @@ from vdm_traffic.driver.driver import Actuation, DriverMemory, drive
 from vdm_traffic.driver.longitudinal import (COAST_MIN_SPEED, LOW_SPEED_PEDAL_BAND, SHAPE_MIN_SPEED, STEADY_DEMAND,
                                              SWITCH_FIRM, GainValues)
 from vdm_traffic.driver.reference import DrivePath
-from vdm_traffic.vehicle.cbuild import NAME_MARK, load_extension
+from vdm_traffic.vehicle.cbuild import C_SHARED, NAME_MARK, load_extension
 from vdm_traffic.vehicle.kernels import choose_kernel
 from vdm_traffic.vehicle.state import Controls
 
@@ -38,7 +38,7 @@ def c_source() -> str:
     source = (Path(__file__).with_name("cdrive.c")).read_text()
     for name, value in _CONSTANTS.items():
         source = source.replace(f"@{name}@", repr(float(value)))
-    return source.replace("@MODULE@", NAME_MARK)
+    return source.replace("@SHARED@", C_SHARED).replace("@MODULE@", NAME_MARK)
 
 
 def c_drive() -> Callable[..., Actuation]:
@@ -50,4 +50,4 @@ def c_drive() -> Callable[..., Actuation]:
 
 def control_function() -> Callable[..., Actuation]:
     """`drive` for a loop that calls it every control period: the C one, or the Python one (see the module doc)."""
-    return choose_kernel(c_drive, drive, "driver")
+    return choose_kernel(c_drive, lambda: drive, "driver")

@@ -40,6 +40,26 @@ MAX_CACHED = 256  # kernel files kept in the cache directory (least recently use
 # what this process built or loaded: for tests and the bench ("compiled": compiler runs, "seconds": their time)
 STATS = {"compiled": 0, "loaded": 0, "seconds": 0.0, "indexed": 0}  # indexed: loaded through load_keyed's index
 _MODULES: dict[str, ModuleType] = {}
+# C both extensions (the vehicle kernel, the driver's control period) use, after <Python.h>
+C_SHARED = r"""/* bisect.bisect_right: the same comparisons (x < t[mid]), the same index */
+static inline long k_bisect(const double *t, long len, double x) {
+    long lo = 0, hi = len;
+    while (lo < hi) { long mid = (lo + hi) / 2; if (x < t[mid]) hi = mid; else lo = mid + 1; }
+    return lo;
+}
+/* an instance of the tuple subclass `type` owning `items` (all released if one is NULL) */
+static PyObject *k_new(PyTypeObject *type, PyObject **items, Py_ssize_t n) {
+    PyObject *t = NULL;
+    for (Py_ssize_t i = 0; i < n; i++) if (!items[i]) goto fail;
+    t = type->tp_alloc(type, n);  /* as tuple's own subtype new does */
+    if (!t) goto fail;
+    for (Py_ssize_t i = 0; i < n; i++) PyTuple_SET_ITEM(t, i, items[i]);
+    return t;
+fail:
+    for (Py_ssize_t i = 0; i < n; i++) Py_XDECREF(items[i]);
+    return NULL;
+}
+"""
 _temp_dir: list[Path] = []
 
 

@@ -21,7 +21,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-from vdm_traffic.vehicle.cbuild import NAME_MARK, BuildError, code_digest, load_extension, load_keyed, plain
+from vdm_traffic.vehicle.cbuild import C_SHARED, NAME_MARK, BuildError, code_digest, load_extension, load_keyed, plain
 from vdm_traffic.vehicle.codegen import (_TEMPLATES, INVARIANT_INPUTS, START_NAMES, STATE_NAMES, Sym, Trace, _Emitter,
                                         trace)
 from vdm_traffic.vehicle.integrate import HOLD_TIME
@@ -242,7 +242,7 @@ def _wrappers() -> str:
 _RUNTIME = r"""#define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
-
+""" + C_SHARED + r"""
 static PyTypeObject *State_T, *Forces_T;
 static int kerr;  /* the first Python error of this call, 1-based into k_raise's list; 0: none */
 static inline void k_fail(int code) { if (!kerr) kerr = code; }
@@ -260,12 +260,6 @@ static inline long k_index(long len, long i) {
 }
 static inline double k_take_d(const double *t, long len, long i) { return t[k_index(len, i)]; }
 static inline long k_take_l(const long *t, long len, long i) { return t[k_index(len, i)]; }
-/* bisect.bisect_right: the same comparisons (x < t[mid]), the same index */
-static inline long k_bisect(const double *t, long len, double x) {
-    long lo = 0, hi = len;
-    while (lo < hi) { long mid = (lo + hi) / 2; if (x < t[mid]) hi = mid; else lo = mid + 1; }
-    return lo;
-}
 /* integrate.hold_substeps: int(q), at least 1 (beyond 9e18 substeps more than any n: the same blocks) */
 static inline long k_hold(double q) {
     if (isinf(q)) { k_fail(5); return 1; }
@@ -275,17 +269,6 @@ static inline long k_hold(double q) {
 static PyObject *k_raise(void) {
     switch (kerr) {
 """ + "".join(f"    case {i + 1}: PyErr_SetString(PyExc_{e}); break;\n" for i, e in enumerate(_ERRORS)) + r"""    }
-    return NULL;
-}
-static PyObject *k_new(PyTypeObject *type, PyObject **items, Py_ssize_t n) {
-    PyObject *t = NULL;
-    for (Py_ssize_t i = 0; i < n; i++) if (!items[i]) goto fail;
-    t = type->tp_alloc(type, n);  /* as tuple's own subtype new does */
-    if (!t) goto fail;
-    for (Py_ssize_t i = 0; i < n; i++) PyTuple_SET_ITEM(t, i, items[i]);
-    return t;
-fail:
-    for (Py_ssize_t i = 0; i < n; i++) Py_XDECREF(items[i]);
     return NULL;
 }
 /* (State(*sv), Forces(*fv)), owning the items */

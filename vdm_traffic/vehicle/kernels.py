@@ -49,13 +49,13 @@ def build_kernel(params: ModelParams, kinematic: bool = False, packed: bool = Fa
                  ) -> Callable[..., tuple[VehicleState, Forces]]:
     """A new kernel of the kind VDM_TRAFFIC_KERNEL asks for (no in-memory cache)."""
     return choose_kernel(lambda: c_kernel(params, kinematic, packed),
-                         lambda: compile_kernel(params, kinematic, packed), "vehicle", built=True)
+                         lambda: compile_kernel(params, kinematic, packed), "vehicle")
 
 
-def choose_kernel(build_c: Callable[[], Callable], python: Callable, what: str, built: bool = False) -> Callable:
-    """`build_c()` or the Python form, as VDM_TRAFFIC_KERNEL asks (see the module doc): `what` names the
-    kernel ("vehicle", "driver") in the one warning and the error; `built`: `python` is a builder of the
-    Python form, not the form itself. A C build that failed is not retried in this process."""
+def choose_kernel(build_c: Callable[[], Callable], build_python: Callable[[], Callable], what: str) -> Callable:
+    """`build_c()` or `build_python()`, as VDM_TRAFFIC_KERNEL asks (see the module doc): `what` names the
+    kernel ("vehicle", "driver") in the one warning and the error. A C build that failed is not retried
+    in this process."""
     choice = kernel_choice()
     if choice == "c" or (choice == "auto" and what not in _unavailable):
         try:
@@ -71,7 +71,7 @@ def choose_kernel(build_c: Callable[[], Callable], python: Callable, what: str, 
                 warnings.warn(f"vdm_traffic: the C {what} kernel is unavailable ({reason}); running the Python "
                               f"kernel (same results, slower; {ENV_KERNEL}=python says nothing)", RuntimeWarning,
                               stacklevel=3)
-    return python() if built else python
+    return build_python()
 
 
 def _bounded_put(cache: dict, key: Any, value: Any) -> None:
